@@ -12,7 +12,15 @@ import importlib
 
 __version__ = "0.1.0"
 
-_SUBMODULES = ("points", "warp", "distributions", "estimators", "quadrature", "testing")
+_SUBMODULES = (
+    "points",
+    "warp",
+    "distributions",
+    "estimators",
+    "quadrature",
+    "testing",
+    "report",
+)
 _NAMES = {
     "integrate": ("._integrate", "integrate"),
     "Estimate": (".estimators", "Estimate"),

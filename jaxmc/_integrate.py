@@ -318,6 +318,10 @@ def integrate(
     # take the fast path. If any fast chunk met a NaN, an inf or an overflow, the whole stream is
     # recomputed robustly (counting invalid contributions), so the rare odd case costs a second
     # pass instead of every chunk paying for a branch (a `cond` per chunk cost ~20% here).
+    if not use_tolerance and num_full_chunks == 0:
+        # The pilot (and a short tail) is the whole stream: no loop, no fast path and no
+        # fallback to compile (about half the compile time of a small budget).
+        return finalize(tail(pilot_state))
     if not use_tolerance:
         fast_final, ok = jax.lax.fori_loop(
             0, num_full_chunks, lambda i, state: fast_advance(state, i), (pilot_state, True)

@@ -17,6 +17,7 @@ from ._distributions._lobes import PowerCosineLobe as PowerCosineLobe
 from ._distributions._mixture import Mixture as Mixture
 from ._distributions._piecewise import PiecewiseConstant1D as PiecewiseConstant1D
 from ._distributions._piecewise import PiecewiseConstant2D as PiecewiseConstant2D
+from ._distributions._product import Product as Product
 from ._distributions._shapes import CosineHemisphere as CosineHemisphere
 from ._distributions._shapes import UniformBox as UniformBox
 from ._distributions._shapes import UniformCone as UniformCone

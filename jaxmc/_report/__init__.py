@@ -1,0 +1,1 @@
+"""Implementation of `jaxmc.report`: timing, result conversion, records, the study, output."""
