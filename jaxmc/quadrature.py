@@ -6,6 +6,7 @@ All measures are Lebesgue (length on an interval, volume on a box).
 
 Naming:
     * `*_rule(num_points, low, high, dtype) -> (nodes, weights)` builds a 1-D rule:
+      `rectangle_rule` (left endpoints, error O(N**-1), the lecture's first rule),
       `midpoint_rule`, `trapezoid_rule` (error O(N**-2)), `simpson_rule` (O(N**-4), N odd),
       `gauss_legendre_rule` (exact up to degree 2N - 1).
     * `integrate_*(integrand, num_points, low, high)` applies the rule of the same name to a
@@ -23,10 +24,12 @@ from ._quadrature._one_dimensional import DEFAULT_CHUNK_SIZE as DEFAULT_CHUNK_SI
 from ._quadrature._one_dimensional import gauss_legendre_rule as gauss_legendre_rule
 from ._quadrature._one_dimensional import integrate_gauss_legendre as integrate_gauss_legendre
 from ._quadrature._one_dimensional import integrate_midpoint as integrate_midpoint
+from ._quadrature._one_dimensional import integrate_rectangle as integrate_rectangle
 from ._quadrature._one_dimensional import integrate_rule as integrate_rule
 from ._quadrature._one_dimensional import integrate_simpson as integrate_simpson
 from ._quadrature._one_dimensional import integrate_trapezoid as integrate_trapezoid
 from ._quadrature._one_dimensional import midpoint_rule as midpoint_rule
+from ._quadrature._one_dimensional import rectangle_rule as rectangle_rule
 from ._quadrature._one_dimensional import simpson_rule as simpson_rule
 from ._quadrature._one_dimensional import trapezoid_rule as trapezoid_rule
 from ._quadrature._tensor import MAX_STREAMED_POINTS as MAX_STREAMED_POINTS
@@ -42,12 +45,14 @@ __all__ = [
     "gauss_legendre_rule",
     "integrate_gauss_legendre",
     "integrate_midpoint",
+    "integrate_rectangle",
     "integrate_rule",
     "integrate_simpson",
     "integrate_tensor",
     "integrate_trapezoid",
     "midpoint_rule",
     "points_per_axis_for_budget",
+    "rectangle_rule",
     "simpson_rule",
     "tensor_rule",
     "trapezoid_rule",

@@ -308,6 +308,41 @@ def test_sweep_stops_at_max_seconds_and_max_budget(key):
     assert [record.budget for record in explicit.records] == [1]
 
 
+def test_sweep_skips_budgets_predicted_past_the_cap(key):
+    calls = []
+
+    def sleeper(key, budget):
+        calls.append(budget)
+        time.sleep(budget * 1e-5)
+        return 0.5
+
+    # 1024 sleeps ~10 ms; 8192 would take ~80 ms > 1.5 x 0.03 s by linear extrapolation, so it
+    # is never called.
+    result = report.convergence(
+        {"sleep": sleeper},
+        0.5,
+        [1024, 8192],
+        key=key,
+        replicates=2,
+        max_seconds=0.03,
+        progress=False,
+    )
+    assert [record.budget for record in result.records] == [1024]
+    assert calls == [1024] * 3
+    # Budgets that are not growing numbers (a tolerance sweep) are never predicted.
+    calls.clear()
+    report.convergence(
+        {"sleep": sleeper},
+        0.5,
+        [1024, 512],
+        key=key,
+        replicates=2,
+        max_seconds=0.03,
+        progress=False,
+    )
+    assert calls == [1024] * 3 + [512] * 3
+
+
 @pytest.mark.parametrize(
     ("arguments", "error", "match"),
     [

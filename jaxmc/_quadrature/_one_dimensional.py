@@ -39,6 +39,13 @@ def _read_only(*arrays: np.ndarray) -> _Reference:
 
 
 @functools.lru_cache(maxsize=256)
+def _rectangle_reference(num_points: int) -> _Reference:
+    steps = np.arange(num_points, dtype=np.float64)
+    weights = np.full(num_points, 1.0 / num_points)
+    return _read_only(steps / num_points, (num_points - steps) / num_points, weights)
+
+
+@functools.lru_cache(maxsize=256)
 def _midpoint_reference(num_points: int) -> _Reference:
     odd = 2.0 * np.arange(num_points, dtype=np.float64) + 1.0
     denominator = 2.0 * num_points
@@ -80,10 +87,36 @@ def _map_to_interval(reference: _Reference, low, high, dtype) -> tuple[Array, Ar
     return one_minus_t * low + t * high, (high - low) * weights
 
 
+def rectangle_rule(
+    num_points, low: _Bound = 0.0, high: _Bound = 1.0, dtype=None
+) -> tuple[Float[Array, " num_points"], Float[Array, " num_points"]]:
+    """Composite left-endpoint rectangle rule (left Riemann sum) on `[low, high]`.
+
+    The interval is cut into `num_points` cells of width h = (high - low) / num_points; node i
+    is the cell's left end `low + i h` (so `low` is a node and `high` is not) and every weight
+    is h. This is the lecture's first rule ("obdélníková metoda"). Measure: Lebesgue on the
+    interval. Exact only for constants; for smooth f the error is
+    integral - estimate = (high - low) h f'(xi) / 2, i.e. O(N**-1) in the number of points N
+    (for f(x) = x on [0, 1] exactly 1 / (2N)), and O(N**(-1/s)) for an s-dimensional product.
+    The leading term is h (f(high) - f(low)) / 2, so on integrands with f(low) = f(high) (e.g.
+    periodic ones) the rule coincides with the trapezoid rule and converges faster.
+
+    Args:
+        num_points: number of nodes N, a static Python int >= 1.
+        low, high: interval ends, scalars with low < high (checked when concrete).
+        dtype: floating dtype of the result; None means the default float.
+
+    Returns:
+        `(nodes, weights)`, each of shape `(num_points,)`; nodes increase.
+    """
+    num_points = check_count(num_points, "num_points", minimum=1)
+    return _map_to_interval(_rectangle_reference(num_points), low, high, dtype)
+
+
 def midpoint_rule(
     num_points, low: _Bound = 0.0, high: _Bound = 1.0, dtype=None
 ) -> tuple[Float[Array, " num_points"], Float[Array, " num_points"]]:
-    """Composite midpoint (rectangle) rule on `[low, high]`.
+    """Composite midpoint rule on `[low, high]` (a rectangle rule sampled at cell centres).
 
     The interval is cut into `num_points` cells of width h = (high - low) / num_points; node i
     is the centre `low + (i + 1/2) h` and every weight is h. Measure: Lebesgue on the interval.
@@ -261,6 +294,35 @@ def integrate_rule(
         chunk_size,
         weights.dtype,
     )
+
+
+def integrate_rectangle(
+    integrand: Callable,
+    num_points,
+    low: _Bound = 0.0,
+    high: _Bound = 1.0,
+    dtype=None,
+    *,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+) -> Inexact[Array, "*channels"]:
+    """Integral of `integrand` over `[low, high]` by `rectangle_rule` (left Riemann sum).
+
+    Measure: Lebesgue on the interval. Exact for constants only; error O(N**-1) for smooth f.
+
+    Args:
+        integrand: maps one scalar point x (shape `()`) to a value of shape `(*channels)`;
+            it is batched internally with `vmap`, `chunk_size` points at a time.
+        num_points: number of nodes N, a static Python int (>= 1).
+        low, high: interval ends, scalars with low < high (checked when concrete; traced
+            bounds are allowed, e.g. to differentiate with respect to them).
+        dtype: floating dtype of the rule; None means the default float.
+        chunk_size: static number of points evaluated together.
+
+    Returns:
+        The estimate sum_i w_i f(x_i), shape `(*channels)`.
+    """
+    nodes, weights = rectangle_rule(num_points, low, high, dtype)
+    return integrate_rule(integrand, nodes, weights, chunk_size=chunk_size)
 
 
 def integrate_midpoint(

@@ -1,10 +1,12 @@
 """Tensor products of 1-D rules on a box in s dimensions.
 
 A product rule with n nodes per axis uses N = n**s points. If the 1-D rule has error O(n**-r),
-the product has error O(n**-r) = O(N**(-r/s)) (the lecture's O(N**(-1/s)) for r = 1): doubling
-the accuracy of a 3-D integral with the midpoint rule (r = 2) costs 2**(3/2) ~ 2.8 times the
-points, with a first-order rule 2**3 = 8 times. This "curse of dimensionality" is why Monte
-Carlo, at O(N**-1/2) in any dimension, wins from about three dimensions on.
+the product has error O(n**-r) = O(N**(-r/s)) (the lecture's O(N**(-1/s)) for r = 1, the
+rectangle rule): doubling the accuracy of a 3-D integral with the midpoint rule (r = 2) costs
+2**(3/2) ~ 2.8 times the points, with a first-order rule 2**3 = 8 times. This "curse of
+dimensionality" is why Monte Carlo, at O(N**-1/2) in any dimension, wins asymptotically once
+s > 2r: from three dimensions on against the rectangle rule, from five against the midpoint
+rule (examples/curse_of_dimensionality.py measures where the curves actually cross).
 """
 
 import math
@@ -104,9 +106,9 @@ def tensor_rule(
 
     Node k is `(x_1[i_1], ..., x_s[i_s])` with weight `w_1[i_1] * ... * w_s[i_s]`, where
     `(i_1, ..., i_s)` are the digits of k in C order (axis 0 slowest). Measure: Lebesgue on the
-    box. With N = n**s points the error is O(N**(-r/s)) for a 1-D rule of order r (midpoint and
-    trapezoid r = 2, Simpson r = 4); exact for products of polynomials the 1-D rule integrates
-    exactly.
+    box. With N = n**s points the error is O(N**(-r/s)) for a 1-D rule of order r (rectangle
+    r = 1, midpoint and trapezoid r = 2, Simpson r = 4); exact for products of polynomials the
+    1-D rule integrates exactly.
 
     Args:
         rule: a 1-D rule `rule(num_points, low, high, dtype) -> (nodes, weights)`, e.g.

@@ -13,7 +13,7 @@ import jax
 import numpy as np
 
 from ._convergence_report import ConvergenceReport
-from ._records import summarize
+from ._records import Record, summarize
 from ._results import to_run
 from ._timing import WARM_UP_INDEX, replicate_keys, timed_call
 
@@ -104,6 +104,29 @@ def _doubling(start_budget: int, max_budget: int) -> Iterator[int]:
 
 # Loose annotations on the checked arguments: the checks below say what is wrong and how to fix
 # it; a runtime type-check error would not.
+# A budget whose run time, extrapolated from the previous budget, exceeds this many times
+# `max_seconds` is not run at all (see `convergence`).
+PREDICTION_MARGIN = 1.5
+
+
+def _predicted_seconds(previous: Record, budget: Any) -> float:
+    """Run time of `budget` extrapolated linearly from the previous record (0: no prediction).
+
+    Only for numeric budgets larger than the previous one: run time grows at most linearly with
+    a sample count once fixed costs are paid, so this rarely overestimates. Other budgets (a
+    tolerance, a string) are never skipped by prediction.
+    """
+    numeric = (
+        isinstance(budget, numbers.Real)
+        and isinstance(previous.budget, numbers.Real)
+        and not isinstance(budget, bool)
+        and not isinstance(previous.budget, bool)
+    )
+    if not numeric or previous.budget <= 0 or budget <= previous.budget:
+        return 0.0
+    return previous.seconds * float(budget) / float(previous.budget)
+
+
 def convergence(
     estimators: Any,  # Mapping[str, Callable[[key, budget], result]]
     reference: Any,
@@ -139,7 +162,9 @@ def convergence(
         max_seconds: cap on one run. If the first timed run of a budget takes longer, that
             budget is dropped (after its warm-up and that one run) and the estimator's sweep
             ends, so every recorded budget was measured within about the cap; a budget whose
-            first run fits but whose median exceeds the cap is kept and ends the sweep.
+            first run fits but whose median exceeds the cap is kept and ends the sweep. A
+            numeric budget whose time, extrapolated linearly from the previous budget's median,
+            exceeds 1.5 x the cap is not run at all.
         start_budget: first budget when `budgets` is None.
         max_budget: largest budget when `budgets` is None.
         progress: show a tqdm progress bar on stderr.
@@ -200,7 +225,14 @@ def convergence(
             sweep = lists[name]
             planned = sweep if sweep is not None else _doubling(start_budget, max_budget)
             done = 0
+            previous = None
             for budget in planned:
+                if (
+                    max_seconds is not None
+                    and previous is not None
+                    and _predicted_seconds(previous, budget) > PREDICTION_MARGIN * max_seconds
+                ):
+                    break
                 bar.set_postfix_str(f"{name} @ {budget}", refresh=False)
                 result, first_call = timed_call(estimator, warm_up_key, budget)
                 # Converted (and so checked) but not used: it is the compile run.
@@ -223,6 +255,7 @@ def convergence(
                     break
                 record = summarize(name, budget, runs, seconds, first_call, reference_array)
                 records.append(record)
+                previous = record
                 if max_seconds is not None and record.seconds > max_seconds:
                     break
             if sweep is not None and done < len(sweep):
