@@ -4,7 +4,9 @@
     keys) vs NumPy's `Generator.random(dtype=float32)`;
 (b) scrambled Sobol' points per second (d=5, 2**20): `points.sobol` (Owen) vs
     `scipy.stats.qmc.Sobol(5, scramble=True).random(2**20)` (LMS + digital shift, SciPy's default
-    scrambling; a fresh randomisation each time, so its set-up is timed too).
+    scrambling; a fresh randomisation each time, so its set-up is timed too);
+(c) small counts: Owen-scrambled Sobol' points (d=5 and d=20, 2**10 ... 2**16, float32 and
+    float64) against SciPy's `Sobol(d, scramble=True).random(n)` including its construction.
 
 The first call (compile + run) is reported apart from the run time: the median of repeats, each
 ended by `block_until_ready`, interleaved across methods so that load from other processes on a
@@ -98,7 +100,41 @@ def scrambled_sobol(num_points=2**20, dimension=5):
     report(title, rows, num_points, "scipy Sobol(scramble=True).random (float64)")
 
 
+def small_sobol(dimensions=(5, 20), exponents=(10, 12, 14, 16)):
+    key = jax.random.key(0)
+    seeds = iter(range(10**6))
+    print("\n(c) Owen-scrambled Sobol' points at small counts (run times in microseconds)")
+    print(f"{'n':>8}{'d':>4}{'scipy':>10}{'float32':>10}{'ratio':>7}{'float64':>10}{'ratio':>7}")
+    for dimension in dimensions:
+        for exponent in exponents:
+            num_points = 2**exponent
+            owen32 = jax.jit(lambda key: points.sobol(key, num_points, dimension))
+            with jax.enable_x64(True):
+                owen64 = jax.jit(
+                    lambda key: points.sobol(key, num_points, dimension, dtype=jnp.float64)
+                )
+
+            def owen_float64():
+                with jax.enable_x64(True):
+                    return owen64(key)
+
+            def scipy_sobol():
+                engine = scipy.stats.qmc.Sobol(dimension, scramble=True, seed=next(seeds))
+                return engine.random(num_points)
+
+            rows = measure_all(
+                {"scipy": scipy_sobol, "f32": lambda: owen32(key), "f64": owen_float64}
+            )
+            run = {name: seconds * 1e6 for name, _, seconds in rows}
+            print(
+                f"{num_points:>8}{dimension:>4}{run['scipy']:>10.1f}{run['f32']:>10.1f}"
+                f"{run['scipy'] / run['f32']:>7.2f}{run['f64']:>10.1f}"
+                f"{run['scipy'] / run['f64']:>7.2f}"
+            )
+
+
 if __name__ == "__main__":
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}, scipy {scipy.__version__}")
     uniform_numbers()
     scrambled_sobol()
+    small_sobol()

@@ -5,6 +5,7 @@ import warnings
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from ._common import (
@@ -38,18 +39,15 @@ def _digital_net(index, table, num_bits: int):
     return points
 
 
-def _digital_net_materialized(index, table, num_bits: int):
-    """`_digital_net` as a loop, so XLA keeps the (small) result in memory instead of fusing it
-    into, and recomputing it for, every element of a larger consumer."""
-    gray = index ^ (index >> 1)
-    table = jnp.asarray(table)
-
-    def add_bit(bit, points):
-        select = jnp.uint32(0) - ((gray >> bit.astype(jnp.uint32)) & jnp.uint32(1))
-        return points ^ (select[:, None] & table[:, bit][None, :])
-
-    points = jnp.zeros((index.shape[0], table.shape[0]), jnp.uint32)
-    return jax.lax.fori_loop(0, num_bits, add_bit, points)
+def _digital_net_numpy(count: int, table: np.ndarray) -> np.ndarray:
+    """`_digital_net` of the indices `0, ..., count - 1` at trace time, shape `(count, d)`."""
+    gray = np.arange(count, dtype=np.uint32)
+    gray ^= gray >> np.uint32(1)
+    points = np.zeros((count, table.shape[0]), np.uint32)
+    for bit in range(table.shape[1]):
+        select = ((gray >> np.uint32(bit)) & np.uint32(1)).astype(bool)
+        points[select] ^= table[None, :, bit]
+    return points
 
 
 @mark(independent_samples=False)
@@ -108,16 +106,49 @@ def _sobol(
     )
     # Owen scrambling works on bit-reversed words throughout: reversal commutes with XOR, so the
     # reversed net comes straight from reversed direction numbers, leaving one reversal to do.
-    net = _blocked_digital_net(first, static_offset, num_points, table, num_bits)
+    small, assemble = _blocked_digital_net(static_offset, num_points, table, num_bits)
     if scramble == "owen":
         seeds = key_seeds(key, _SALT)
-        seed = triple32(jnp.arange(dimension, dtype=jnp.uint32) * jnp.uint32(0x9E3779B9) + seeds[0])
-        seed = triple32(seed ^ seeds[1])
-        net = reverse_bits(laine_karras_permutation(net, seed[None, :]))
     elif scramble == "shift":
         seeds = key_seeds(key, _SALT + 1)
-        shift = triple32(jnp.arange(dimension, dtype=jnp.uint32) + seeds[0]) ^ seeds[1]
-        net = net ^ shift[None, :]
+    else:
+        seeds = jnp.zeros((2,), jnp.uint32)
+
+    def columns(seeds):
+        """One word per coordinate: the Owen-scramble seed or the digital shift."""
+        coordinate = jnp.arange(dimension, dtype=jnp.uint32)
+        if scramble == "owen":
+            return triple32(triple32(coordinate * jnp.uint32(0x9E3779B9) + seeds[0]) ^ seeds[1])
+        return triple32(coordinate + seeds[0]) ^ seeds[1]
+
+    def parts(first, seeds):
+        return small(first), (None if scramble == "none" else columns(seeds))
+
+    # The per-block and per-coordinate words are small, but fused into the final loop XLA
+    # recomputes them (bit loop, key hashing) for every output element, which dominates at small
+    # counts. Control flow keeps them materialised on CPU (whose pipeline drops
+    # `optimization_barrier`), under a data dependence that XLA cannot fold away: a conditional
+    # on the start (both branches the same function), which survives unless the start is a
+    # compile-time constant, around a loop of one pass (two if the key word is 0; the body gives
+    # the same result each pass) on the key, which stays a loop even under `vmap` over keys.
+    def inner(first, seeds):
+        passes = jnp.uint32(1) + (seeds[0] == jnp.uint32(0)).astype(jnp.uint32)
+        shapes = jax.eval_shape(parts, first, seeds)
+        empty = jax.tree.map(lambda shape: jnp.zeros(shape.shape, shape.dtype), shapes)
+        state = (jnp.uint32(0), empty)
+        state = jax.lax.while_loop(
+            lambda state: state[0] < passes,
+            lambda state: (state[0] + jnp.uint32(1), parts(first, seeds)),
+            state,
+        )
+        return state[1]
+
+    block_words, column = jax.lax.cond(first != jnp.uint32(0xFFFFFFFF), inner, inner, first, seeds)
+    net = assemble(first, *block_words)
+    if scramble == "owen":
+        net = reverse_bits(laine_karras_permutation(net, column[None, :]))
+    elif scramble == "shift":
+        net = net ^ column[None, :]
     return bits_to_unit(net, dtype)
 
 
@@ -126,30 +157,54 @@ def _low_bits(num_points: int, num_bits: int) -> int:
     return max(1, min(num_bits, (num_points.bit_length() + 1) // 2))
 
 
-def _blocked_digital_net(first, static_offset, num_points: int, table, num_bits: int):
+# Largest within-block net (words) built at trace time and embedded as a constant.
+_MAX_CONSTANT_WORDS = 2**16
+
+
+def _blocked_digital_net(static_offset, num_points: int, table, num_bits: int):
     """The net for indices `first + arange(num_points)`, by blocks of 2**L consecutive indices.
 
     For i = h 2**L + l the Gray code splits as gray(i) = gray(h) 2**L ^ gray(l) ^ (h & 1) 2**(L-1),
-    so each row is (one word per block) ^ (one word per position in a block): the expensive
-    bit-by-bit XOR runs on about 2 sqrt(num_points) indices, and the rest is one XOR per output.
+    so each row is (one word per block) ^ (one word per position in a block): the bit-by-bit XOR
+    runs on about 2 sqrt(num_points) indices, and the rest is one XOR per output.
+
+    Returns two functions: `small(first)`, the tuple of small arrays (words per block and, when
+    it is not a constant, within a block), and `assemble(first, *small(first))`, the
+    `(num_points, d)` net, so that the caller can keep the small parts materialised.
     """
     low_bits = _low_bits(num_points, num_bits)
     if num_points < 64 or low_bits >= num_bits:
-        return _digital_net(indices(first, num_points), table, num_bits)
+
+        def whole(first):
+            return (_digital_net(indices(first, num_points), table, num_bits),)
+
+        return whole, lambda first, net: net
     block = 2**low_bits
     if static_offset is None:
         num_blocks = (num_points + block - 1) // block + 1
     else:
         num_blocks = (static_offset + num_points + block - 1) // block
-    within = _digital_net_materialized(
-        jnp.arange(block, dtype=jnp.uint32), table[:, :low_bits], low_bits
-    )
-    blocks = (first >> low_bits) + jnp.arange(num_blocks, dtype=jnp.uint32)
-    per_block = _digital_net_materialized(blocks, table[:, low_bits:], num_bits - low_bits)
-    parity = jnp.uint32(0) - (blocks & jnp.uint32(1))
-    per_block = per_block ^ (parity[:, None] & jnp.asarray(table[:, low_bits - 1])[None, :])
-    rows = (per_block[:, None, :] ^ within[None, :, :]).reshape(num_blocks * block, -1)
-    if static_offset is not None:
-        return rows[static_offset : static_offset + num_points]
-    offset = first & jnp.uint32(block - 1)
-    return jax.lax.dynamic_slice_in_dim(rows, offset.astype(jnp.int32), num_points)
+    # The within-block net depends on the table only: a trace-time constant unless it is large.
+    constant = block * table.shape[0] <= _MAX_CONSTANT_WORDS
+    if constant:
+        within_constant = _digital_net_numpy(block, table[:, :low_bits])
+
+    def small(first):
+        blocks = (first >> low_bits) + jnp.arange(num_blocks, dtype=jnp.uint32)
+        per_block = _digital_net(blocks, table[:, low_bits:], num_bits - low_bits)
+        parity = jnp.uint32(0) - (blocks & jnp.uint32(1))
+        per_block = per_block ^ (parity[:, None] & jnp.asarray(table[:, low_bits - 1])[None, :])
+        if constant:
+            return (per_block,)
+        within = _digital_net(jnp.arange(block, dtype=jnp.uint32), table[:, :low_bits], low_bits)
+        return (per_block, within)
+
+    def assemble(first, per_block, within=None):
+        within = jnp.asarray(within_constant) if within is None else within
+        rows = (per_block[:, None, :] ^ within[None, :, :]).reshape(num_blocks * block, -1)
+        if static_offset is not None:
+            return rows[static_offset : static_offset + num_points]
+        offset = first & jnp.uint32(block - 1)
+        return jax.lax.dynamic_slice_in_dim(rows, offset.astype(jnp.int32), num_points)
+
+    return small, assemble
