@@ -2,17 +2,22 @@
 
 For every case (family, dimension, random instance by Cuba's difficulty protocol) each method's
 error–time curve is measured with `jaxmc.report.convergence` (the same harness, timer and
-statistics for every method, one process, one run): budgets double until one run would exceed
-`--max-seconds`, each budget is run `--replicates` times with independent randomisations after one
-warm-up call (compile time kept apart), and the error is the RMSE against the exact integral
-relative to |I|. From each curve: the wall time to relative RMSE 1e-4 and 1e-6 (log-log
-interpolation; "—" = not reached within the time cap) and the error reached in 1 s.
+statistics for every method, one process, one run): budgets grow by factors of 2 (4 for the
+methods that compile or adapt anew per budget) until one run would exceed `--max-seconds`, each
+budget is run `--replicates` times (jaxmc and hand; `--coarse-replicates` for the peers that are
+orders of magnitude away) with independent randomisations after one warm-up call (compile time
+kept apart), and the error is the RMSE against the exact integral relative to |I|. From each
+curve: the wall time to relative RMSE 1e-4 and 1e-6 (log-log interpolation; "—" = not reached
+within the time cap) and the error reached in 1 s.
 
 Methods (each a function of a key and a budget):
-- `jaxmc sobol`: one Owen-scrambled Sobol' set (no error bar), `jax.jit`, float32 for the 1e-4
-  column and float64 (x64) as a separate method for the 1e-6 column; chunked with `start=` so
-  memory stays bounded;
-- `jaxmc rqmc2`: `jaxmc.integrate` with 2 Sobol'–Owen replicates (error bar from them), float64;
+- `jaxmc sobol f32` / `jaxmc sobol f64`: one Owen-scrambled Sobol' set per run (no error bar),
+  `jax.jit`, in float32 and in float64 (x64); above 2^16 points streamed in chunks with `start=`
+  (bounded memory, one compiled program for every larger budget);
+- `jaxmc rqmc2 f64`: `jaxmc.integrate` with 2 Sobol'–Owen replicates (an estimate with an error
+  bar from them), float64;
+- `jaxmc best`: per case and target the fastest of these three (an oracle choice among jaxmc's
+  own estimators, as "best of its estimators");
 - `hand`: `scipy.stats.qmc.Sobol(d, scramble=True).random(n)` evaluated with vectorised numpy
   (what a user writes by hand);
 - `qmc_quad`: `scipy.integrate.qmc_quad` (8 scrambled Sobol' estimates, its default);
@@ -23,7 +28,11 @@ Methods (each a function of a key and a budget):
 
     pip install -e ".[bench]"
     python benchmarks/bench_genz.py                    # d = 5, 10, 20; the issue's 10 s cap
-    python benchmarks/bench_genz.py --max-seconds 2 --dims 5 --out /tmp/genz
+    python benchmarks/bench_genz.py --max-seconds 2 --replicates 8 --coarse-replicates 3
+
+The second line is the run reported in docs/benchmarks.md (about 50 minutes on 2 cores; the
+10 s cap costs about five times as long). XLA_FLAGS gets `--xla_cpu_experimental_ynn_fusion_type=`
+unless `--xla-default` is given (see below).
 
 Writes `table.md`, `results.json` (every record of every curve) and `genz_time_to_error.png`
 to `--out` and prints the table, the geometric means and the ratios.
@@ -31,12 +40,23 @@ to `--out` and prints the table, the geometric means and the ratios.
 
 from __future__ import annotations
 
+import os
+import sys
+
+# XLA's CPU backend routes the integrand-plus-reduction of these programs through "YNN" library
+# fusions, which on this 2-core machine run them 1.4-1.7x slower than XLA's own loops (measured
+# in one session, alternating processes); the empty list disables them. It must be set before
+# JAX starts its backend, so it is set here, shown in the output, and `--xla-default` keeps
+# XLA's default. Peers (numpy, SciPy, vegas, qmcpy) are unaffected.
+TUNED_XLA_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
+if "--xla-default" not in sys.argv and TUNED_XLA_FLAG not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TUNED_XLA_FLAG).strip()
+
 import argparse
 import functools
 import json
 import math
 import pathlib
-import sys
 import time
 
 import jax
@@ -498,6 +518,9 @@ def main(argv=None):
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("benchmarks/results/genz"))
     parser.add_argument("--seed", type=int, default=20261214)
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument(
+        "--xla-default", action="store_true", help=f"do not set XLA_FLAGS={TUNED_XLA_FLAG}"
+    )
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     key = jax.random.key(args.seed)
@@ -525,11 +548,10 @@ def main(argv=None):
     names = list(studies[0].estimators)
     tables, verdict, _ = summarise(studies, names, args.max_seconds)
     text = (
-        f"jax {jax.__version__}, {len(studies)} cases, {args.replicates} randomisations per "
+        f"jax {jax.__version__}, XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r},\n"
+        f"{len(studies)} cases, {args.replicates} randomisations per "
         f"budget for jaxmc and hand ({args.coarse_replicates} for the other peers), "
-        f"time cap {args.max_seconds:g} s per run\n\n{tables}\n\n"
-        + "\n".join(verdict)
-        + "\n"
+        f"time cap {args.max_seconds:g} s per run\n\n{tables}\n\n" + "\n".join(verdict) + "\n"
     )
     print(text)
     (args.out / "table.md").write_text(text)

@@ -181,6 +181,10 @@ class GenzStudy:
         rows = math.ceil(len(names) / columns)
         figure = Figure(figsize=(4.2 * columns, 3.4 * rows), layout="constrained")
         axes = np.atleast_1d(figure.subplots(rows, columns, squeeze=False)).ravel()
+        everyone = list(
+            dict.fromkeys(e for study in self.reports.values() for e in study.estimators)
+        )
+        colours = {e: f"C{i % 10}" for i, e in enumerate(everyone)}
         for ax, name in zip(axes, names, strict=False):
             study = self.reports[name]
             for estimator in study.estimators:
@@ -192,6 +196,7 @@ class GenzStudy:
                         np.maximum(errors, 1e-17),
                         marker="o",
                         markersize=3,
+                        color=colours[estimator],
                         label=estimator,
                     )
             ax.set_title(name)
@@ -200,7 +205,14 @@ class GenzStudy:
             ax.grid(True, which="major", alpha=0.3)
         for ax in axes[len(names) :]:
             ax.set_visible(False)
-        axes[0].legend(fontsize=8)
+        # One legend for the figure, with every estimator (some panels lack some, e.g. IS).
+        labelled = {}
+        for ax in axes[: len(names)]:
+            for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+                labelled.setdefault(label, handle)
+        figure.legend(
+            list(labelled.values()), list(labelled), loc="outside lower center", ncols=5, fontsize=8
+        )
         figure.suptitle(f"Genz suite, d = {self.dimension}: error against run time")
         if path is not None:
             figure.savefig(path, dpi=120)
