@@ -20,6 +20,7 @@ _SUBMODULES = (
     "quadrature",
     "testing",
     "report",
+    "render",
 )
 _NAMES = {
     "integrate": ("._integrate", "integrate"),

@@ -1,0 +1,1 @@
+"""Private modules of `jaxmc.render`: geometry, scenes, materials, emitters, estimators."""
