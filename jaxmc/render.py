@@ -179,3 +179,11 @@ __all__ += [
     "sphere_solid_angle",
     "METHODS",
 ]
+
+# --- Direct illumination (light / BRDF / MIS) and the direct-lighting renderer --------------------
+from ._render._direct import STRATEGIES as STRATEGIES  # noqa: E402
+from ._render._direct import direct_dimension as direct_dimension  # noqa: E402
+from ._render._direct import direct_illumination as direct_illumination  # noqa: E402
+from ._render._direct import render_direct as render_direct  # noqa: E402
+
+__all__ += ["STRATEGIES", "direct_dimension", "direct_illumination", "render_direct"]

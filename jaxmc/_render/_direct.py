@@ -1,0 +1,305 @@
+"""Direct illumination with a general BRDF: light sampling, BRDF sampling and their MIS.
+
+One shading point in, one `(3,)` estimate out; `render_direct` batches it over a camera image.
+"""
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from .. import points as points_module
+from .. import warp
+from .._distributions._base import safe_divide
+from ..estimators import Estimate, from_contributions
+from ..estimators import mis_weights as _mis_weights
+from ._camera import camera_ray, pixel_coordinates
+from ._emitters import emitter_pdf, sample_emitter
+from ._geometry import offset_origin
+from ._scene import (
+    Scene,
+    apply_material,
+    closest_hit,
+    emitted_radiance,
+    material_eval,
+    material_pdf,
+    material_sample,
+    visible,
+)
+
+STRATEGIES = ("light", "brdf", "mis")
+_LIGHT_DIMENSION = 3
+
+
+def _check_options(scene: Scene, strategy: str, heuristic: str, light_samples: int) -> None:
+    if strategy not in STRATEGIES:
+        raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}.")
+    if heuristic not in ("balance", "power"):
+        raise ValueError(f"heuristic must be 'balance' or 'power', got {heuristic!r}.")
+    if not isinstance(light_samples, int) or isinstance(light_samples, bool) or light_samples < 1:
+        raise ValueError(f"light_samples must be a positive int, got {light_samples!r}.")
+    emitters = scene.emitters
+    has_lights = emitters is not None and emitters.num_emitters > 0
+    if strategy in ("light", "mis") and not has_lights:
+        raise ValueError(f"strategy {strategy!r} needs a scene with area emitters.")
+    if strategy == "light" and emitters is not None and emitters.environment is not None:
+        raise ValueError(
+            "strategy 'light' cannot see the environment (light sampling does not sample it); "
+            "use 'brdf' or 'mis'."
+        )
+
+
+def direct_dimension(scene: Scene, *, strategy: str = "mis", light_samples: int = 1) -> int:
+    """Uniforms one `direct_illumination` call reads (static int).
+
+    `"light"`: `3 * light_samples`; `"brdf"`: `scene.material_dimension`; `"mis"`: both, light
+    blocks first.
+    """
+    _check_options(scene, strategy, "balance", light_samples)
+    light = _LIGHT_DIMENSION * light_samples if strategy in ("light", "mis") else 0
+    brdf = scene.material_dimension if strategy in ("brdf", "mis") else 0
+    return light + brdf
+
+
+def _stratify_light_uniforms(u: Array, light_samples: int) -> Array:
+    """Block j of k reads u[1] in the jittered stratum [j/k, (j+1)/k) (k x 1 x 1 strata)."""
+    blocks = u.reshape(light_samples, _LIGHT_DIMENSION)
+    strata = jnp.arange(light_samples, dtype=u.dtype)
+    first = (strata + blocks[:, 1]) / light_samples
+    # Rounding in the top stratum can reach 1.0; the warps expect [0, 1).
+    first = jnp.minimum(first, jnp.asarray(1.0, u.dtype) - jnp.finfo(u.dtype).epsneg)
+    return blocks.at[:, 1].set(first)
+
+
+def direct_illumination(
+    scene: Scene,
+    position: Float[ArrayLike, "3"],
+    normal: Float[ArrayLike, "3"],
+    wo_world: Float[ArrayLike, "3"],
+    material_index: Int[ArrayLike, ""],
+    u: Float[ArrayLike, " dimension"],
+    *,
+    strategy: str = "mis",
+    heuristic: str = "balance",
+    light_samples: int = 1,
+) -> Float[Array, "3"]:
+    """One primary estimate of the reflected direct radiance at a surface point, shape `(3,)`.
+
+    L_r(x, wo) = ∫_{H²(n)} f(wo, wi) L_e(x ← wi) V cos θ_i dω_i (solid-angle measure), where
+    L_e is the one-sided emission of the scene's area emitters (plus the environment for
+    `"brdf"`/`"mis"`) and V visibility. The expectation over uniform `u` is L_r.
+
+    Strategies (u layout: `light_samples` blocks of 3 light uniforms, then
+    `scene.material_dimension` BRDF uniforms; total `direct_dimension(...)`):
+
+    * `"light"`: k = `light_samples` points from `sample_emitter` (per-unit-solid-angle pdf
+      p_l); in block j, `u[1]` is moved into the stratum [j/k, (j+1)/k) so the k samples
+      stratify the light's first surface coordinate; estimate (1/k) Σ_j f L V cos / p_l.
+    * `"brdf"`: wi from `material_sample` (pdf p_b); the ray's first hit adds its emission
+      (front side of an emitter, or the environment on a miss): f cos / p_b · L_e.
+    * `"mis"`: both, combined with Veach's multi-sample MIS with counts (k, 1) and the
+      `heuristic` (`jaxmc.estimators.mis_weights`): w_l = (k p_l)^β / ((k p_l)^β + p_b^β),
+      w_b = p_b^β / ((k p_l)^β + p_b^β), β = 1 (balance) or 2 (power). A Dirac BRDF sample
+      gets w_b = 1 and the light samples of a Dirac material contribute 0 (light sampling can
+      never produce a Dirac direction). The environment is never light-sampled: w_b = 1 there.
+
+    With `"light"` a Dirac material (`Mirror`) gives 0: light sampling cannot reach a Dirac
+    lobe, so that strategy is biased there (use `"brdf"` or `"mis"`).
+
+    Args:
+        scene: the `Scene`.
+        position: the shading point `(3,)` on a surface.
+        normal: unit normal `(3,)` on the side of the viewer (e.g. `Hit.normal`); the shading
+            frame is `warp.coordinate_system(normal)`.
+        wo_world: unit direction toward the viewer `(3,)`, world frame.
+        material_index: the point's material index, int `()`.
+        u: uniforms in [0, 1), shape `(direct_dimension(scene, strategy=..., ...),)`.
+        strategy: `"light"`, `"brdf"` or `"mis"` (static).
+        heuristic: `"balance"` or `"power"` (static; used by `"mis"` only).
+        light_samples: light samples k per call (static int ≥ 1).
+    """
+    dimension = direct_dimension(scene, strategy=strategy, light_samples=light_samples)
+    _check_options(scene, strategy, heuristic, light_samples)
+    position = jnp.asarray(position)
+    if not jnp.issubdtype(position.dtype, jnp.floating):
+        position = position.astype(jnp.zeros(()).dtype)
+    dtype = position.dtype
+    normal = jnp.asarray(normal, dtype)
+    wo_world = jnp.asarray(wo_world, dtype)
+    u = jnp.asarray(u, dtype)
+    for name, value in (("position", position), ("normal", normal), ("wo_world", wo_world)):
+        if value.shape != (3,):
+            raise ValueError(f"{name} must have shape (3,), got {value.shape}.")
+    if u.shape != (dimension,):
+        raise ValueError(f"u must have shape ({dimension},), got {u.shape}.")
+    material_index = jnp.asarray(material_index)
+    frame = warp.coordinate_system(normal)
+    wo = warp.to_local(frame, wo_world)
+    is_delta = apply_material(scene, material_index, lambda m: jnp.asarray(type(m).is_delta))
+    counts = jnp.asarray([float(light_samples), 1.0], dtype)
+    total = jnp.zeros(3, dtype)
+
+    if strategy in ("light", "mis"):
+        light_u = _stratify_light_uniforms(u[: _LIGHT_DIMENSION * light_samples], light_samples)
+
+        def light_contribution(block: Array) -> Array:
+            sample = sample_emitter(scene.emitters, position, block)
+            wi = warp.to_local(frame, sample.direction.astype(dtype))
+            f = material_eval(scene, material_index, wo, wi)
+            cosine = jnp.maximum(wi[2], 0.0)
+            seen = visible(scene, position, sample.point.astype(dtype), normal)
+            pdf = sample.pdf.astype(dtype)
+            value = (
+                f * sample.radiance.astype(dtype) * cosine * safe_divide(jnp.ones((), dtype), pdf)
+            )
+            value = jnp.where(seen & (pdf > 0.0), value, 0.0)
+            if strategy == "mis":
+                brdf_pdf = material_pdf(scene, material_index, wo, wi)
+                densities = jnp.stack([pdf, brdf_pdf])
+                weight = _mis_weights(densities, counts, heuristic)[0]
+                # (1/k) sum_j w_l f L cos / p_l: the mean over the blocks supplies the 1/k.
+                value = value * weight
+            return jnp.where(is_delta, jnp.zeros_like(value), value)
+
+        total = total + jnp.mean(jax.vmap(light_contribution)(light_u), axis=0)
+
+    if strategy in ("brdf", "mis"):
+        brdf_u = u[dimension - scene.material_dimension :]
+        sample = material_sample(scene, material_index, wo, brdf_u)
+        wi_world = warp.to_world(frame, sample.wi.astype(dtype))
+        origin = offset_origin(position, normal, wi_world)
+        hit = closest_hit(scene, origin, wi_world)
+        emitted = emitted_radiance(scene, hit, wi_world).astype(dtype)
+        value = sample.weight.astype(dtype) * emitted
+        if strategy == "mis":
+            emitter = scene.emitter_of[jnp.maximum(hit.primitive, 0)]
+            on_light = hit.valid & (emitter >= 0)
+            light_pdf = emitter_pdf(
+                scene.emitters, position, jnp.maximum(emitter, 0), hit.position
+            ).astype(dtype)
+            light_pdf = jnp.where(on_light, light_pdf, 0.0)
+            densities = jnp.stack([light_pdf, sample.pdf.astype(dtype)])
+            weight = _mis_weights(densities, counts, heuristic)[1]
+            weight = jnp.where(is_delta | ~on_light, 1.0, weight)
+            value = value * weight
+        total = total + jnp.where(sample.pdf > 0.0, value, 0.0)
+    return total
+
+
+def render_direct(
+    scene: Scene,
+    samples_per_pixel: int,
+    *,
+    key,
+    strategy: str = "mis",
+    heuristic: str = "balance",
+    light_samples: int = 1,
+    points: Callable = points_module.independent,
+    chunk_pixels: int = 4096,
+) -> Estimate:
+    """Direct-lighting image of the scene's camera, as one `Estimate` per pixel.
+
+    Each pixel sample traces a primary ray through a box-filtered film point, takes the
+    emission it sees directly (emitter front or environment) and adds `direct_illumination` at
+    its first hit. The per-pixel integral is over the pixel area (normalised) × the direct
+    uniforms (Lebesgue measure on the unit cube); the estimate is the mean of
+    `samples_per_pixel` contributions, its error from their spread.
+
+    Uniforms per pixel: `points(key_p, samples_per_pixel, 2)` for the film position and, for
+    each light block, for the light's surface coordinates (u[1], u[2]), each with its own key
+    and its rows permuted per pixel so that the strata of different groups are paired at random
+    (with `jaxmc.points.stratified` every 2-D group has one sample per cell of an m × m grid,
+    `samples_per_pixel = m²`). Light selection and the BRDF's uniforms are independent. For
+    stratified points the reported standard error treats the samples as iid, which
+    over-estimates the true error of a stratified mean (conservative).
+
+    Args:
+        scene: the `Scene` with a camera.
+        samples_per_pixel: contributions per pixel (static int ≥ 2 for an error estimate).
+        key: a typed key.
+        strategy, heuristic, light_samples: as in `direct_illumination`.
+        points: a point-set function `(key, num_points, dimension) -> (num_points, dimension)`
+            such as `jaxmc.points.independent` or `jaxmc.points.stratified`.
+        chunk_pixels: pixels evaluated together (bounds memory: about
+            `chunk_pixels * samples_per_pixel` rays are alive at once).
+
+    Returns:
+        `Estimate` with `mean` and `standard_deviation` of shape `(height, width, 3)` and
+        per-pixel `count`, `num_samples`, `num_invalid` of shape `(height, width, 1)` (so
+        `standard_error` broadcasts to `(height, width, 3)`).
+    """
+    if scene.camera is None:
+        raise ValueError("render_direct needs a scene with a camera.")
+    if not isinstance(samples_per_pixel, int) or samples_per_pixel < 1:
+        raise ValueError(f"samples_per_pixel must be a positive int, got {samples_per_pixel!r}.")
+    if not isinstance(chunk_pixels, int) or chunk_pixels < 1:
+        raise ValueError(f"chunk_pixels must be a positive int, got {chunk_pixels!r}.")
+    dimension = direct_dimension(scene, strategy=strategy, light_samples=light_samples)
+    _check_options(scene, strategy, heuristic, light_samples)
+    camera = scene.camera
+    dtype = camera.to_world.dtype
+    if points is points_module.stratified:
+        root = round(samples_per_pixel**0.5)
+        if root * root != samples_per_pixel:
+            raise ValueError(
+                f"stratified points need samples_per_pixel = m², got {samples_per_pixel}."
+            )
+    return _render_jit(
+        scene, key, samples_per_pixel, strategy, heuristic, light_samples, points, chunk_pixels,
+        dimension, dtype,
+    )  # fmt: skip
+
+
+def _render(
+    scene, key, spp, strategy, heuristic, light_samples, points, chunk_pixels, dimension, dtype
+):
+    camera = scene.camera
+    pixels = pixel_coordinates(camera)
+    indices = jnp.arange(pixels.shape[0], dtype=jnp.uint32)
+    light_blocks = light_samples if strategy in ("light", "mis") else 0
+
+    def group(pixel_key, which: int) -> Array:
+        group_key = jax.random.fold_in(pixel_key, which)
+        rows = points(jax.random.fold_in(group_key, 0), spp, 2, dtype=dtype)
+        return jax.random.permutation(jax.random.fold_in(group_key, 1), rows)
+
+    def pixel_estimate(inputs) -> Estimate:
+        pixel, index = inputs
+        pixel_key = jax.random.fold_in(key, index)
+        film = group(pixel_key, 0)
+        rest = points_module.independent(
+            jax.random.fold_in(pixel_key, 1 << 20), spp, dimension, dtype=dtype
+        )
+        if light_blocks:
+            surface = jnp.stack([group(pixel_key, 1 + j) for j in range(light_blocks)], axis=1)
+            light = rest[:, : _LIGHT_DIMENSION * light_blocks].reshape(spp, light_blocks, 3)
+            light = light.at[:, :, 1:].set(surface)
+            rest = rest.at[:, : _LIGHT_DIMENSION * light_blocks].set(
+                light.reshape(spp, _LIGHT_DIMENSION * light_blocks)
+            )
+
+        def radiance(film_u, direct_u):
+            origin, direction = camera_ray(camera, pixel, film_u)
+            hit = closest_hit(scene, origin, direction)
+            seen = emitted_radiance(scene, hit, direction).astype(dtype)
+            material = scene.material_of[jnp.maximum(hit.primitive, 0)]
+            # A miss has no surface: shade a harmless stand-in so no NaN enters even the
+            # discarded branch (gradients through `where` would see it).
+            position = jnp.where(hit.valid, hit.position, jnp.zeros_like(hit.position))
+            normal = jnp.where(hit.valid, hit.normal, -direction)
+            reflected = direct_illumination(
+                scene, position, normal, -direction, material, direct_u,
+                strategy=strategy, heuristic=heuristic, light_samples=light_samples,
+            )  # fmt: skip
+            return seen + jnp.where(hit.valid, reflected, 0.0)
+
+        return from_contributions(jax.vmap(radiance)(film, rest))
+
+    estimates = jax.lax.map(pixel_estimate, (pixels, indices), batch_size=chunk_pixels)
+    shape = (camera.height, camera.width)
+    # Per-pixel counts get a trailing unit axis so `standard_error` broadcasts over RGB.
+    return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
+
+
+_render_jit = jax.jit(_render, static_argnums=tuple(range(2, 10)))
