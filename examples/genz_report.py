@@ -39,7 +39,7 @@ def main(argv=None) -> report.GenzStudy:
     if args.fast:
         settings = dict(budgets=(2**10,), replicates=2, num_replicates=2, max_seconds=0.5)
     else:
-        settings = dict(budgets=(2**10, 2**13, 2**16, 2**19), replicates=8, max_seconds=1.0)
+        settings = dict(budgets=(2**10, 2**13, 2**16, 2**19), replicates=6, max_seconds=0.25)
     study = report.genz_study(5, key=jax.random.key(20261214), progress=False, **settings)
     table = study.table()
     print(table)
