@@ -35,6 +35,7 @@ from ._geometry import (
     offset_origin,
     shadow_epsilon,
 )
+from ._materials import select_material, stack_materials
 
 GEOMETRY_KINDS = ("parallelograms", "triangles", "spheres")
 
@@ -243,7 +244,7 @@ def apply_material(
 
         def run(slot):
             with jax.named_scope(f"material_{type(stack).__name__}"):
-                return function(jax.tree.map(lambda leaf: leaf[slot], stack))
+                return function(select_material(stack, slot))
 
         return run
 
@@ -316,13 +317,6 @@ class SceneObject:
     shape: Parallelograms | Triangles | Spheres
     material: Any
     emission: Any = None
-
-
-def _stack(modules: Sequence[Any]) -> Any:
-    structures = {jax.tree.structure(module) for module in modules}
-    if len(structures) != 1:
-        raise ValueError(f"materials of kind {type(modules[0]).__name__} differ in structure.")
-    return jax.tree.map(lambda *leaves: jnp.stack([jnp.asarray(x) for x in leaves]), *modules)
 
 
 def _concatenate(groups: list, kind: type):
@@ -425,7 +419,7 @@ def build_scene(
         spheres=groups[2],
         material_of=jnp.asarray(material_of, jnp.int32),
         emitter_of=jnp.asarray(emitter_of, jnp.int32),
-        materials=tuple(_stack(members[kind]) for kind in kind_classes),
+        materials=tuple(stack_materials(members[kind]) for kind in kind_classes),
         material_slot=jnp.asarray(material_slot, jnp.int32),
         emitters=emitters,
         camera=camera,
