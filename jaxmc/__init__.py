@@ -5,10 +5,16 @@ Layers (dependencies point downward): `points` (uniforms in [0,1)^d) → `warp` 
 `Estimate` pytree) → `integrate` (streaming) ; `quadrature` holds deterministic baselines and
 `testing` statistical checks for users' own samplers.
 
-Submodules load on first use, so `import jaxmc` stays cheap.
+Submodules load on first use, so `import jaxmc` stays cheap. Importing jaxmc disables XLA:CPU's
+YNN fusions, which miscompile some batched programs on current jaxlib (see `jaxmc/_xla.py`;
+`JAXMC_KEEP_XLA_FLAGS=1` opts out).
 """
 
 import importlib
+
+from . import _xla
+
+XLA_FLAGS_RULE = _xla.configure()
 
 __version__ = "0.1.0"
 

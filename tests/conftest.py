@@ -6,6 +6,9 @@ import jax
 import jax.numpy as jnp
 import pytest
 
+# Before any computation starts JAX's backend: jaxmc sets XLA_FLAGS at import (jaxmc/_xla.py).
+import jaxmc  # noqa: F401
+
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
