@@ -31,8 +31,8 @@ Methods (each a function of a key and a budget):
     python benchmarks/bench_genz.py --max-seconds 2 --replicates 8 --coarse-replicates 3
 
 The second line is the run reported in docs/benchmarks.md (about 50 minutes on 2 cores; the
-10 s cap costs about five times as long). XLA_FLAGS gets `--xla_cpu_experimental_ynn_fusion_type=`
-unless `--xla-default` is given (see below).
+10 s cap costs about five times as long). jaxmc's import puts
+`--xla_cpu_experimental_ynn_fusion_type=` in XLA_FLAGS unless `--xla-default` is given (see below).
 
 Writes `table.md`, `results.json` (every record of every curve) and `genz_time_to_error.png`
 to `--out` and prints the table, the geometric means and the ratios.
@@ -43,14 +43,14 @@ from __future__ import annotations
 import os
 import sys
 
-# XLA's CPU backend routes the integrand-plus-reduction of these programs through "YNN" library
-# fusions, which on this 2-core machine run them 1.4-1.7x slower than XLA's own loops (measured
-# in one session, alternating processes); the empty list disables them. It must be set before
-# JAX starts its backend, so it is set here, shown in the output, and `--xla-default` keeps
-# XLA's default. Peers (numpy, SciPy, vegas, qmcpy) are unaffected.
+# Importing jaxmc disables XLA:CPU's "YNN" library fusions (jaxmc/_xla.py: they miscompile some
+# batched programs on current jaxlib); for these integrand-plus-reduction programs that is also
+# 1.4-1.7x faster on this 2-core machine (measured in one session, alternating processes).
+# `--xla-default` keeps XLA's default, for comparison; it must be decided before jaxmc is
+# imported. Peers (numpy, SciPy, vegas, qmcpy) are unaffected.
 TUNED_XLA_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
-if "--xla-default" not in sys.argv and TUNED_XLA_FLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TUNED_XLA_FLAG).strip()
+if "--xla-default" in sys.argv:
+    os.environ["JAXMC_KEEP_XLA_FLAGS"] = "1"
 
 import argparse
 import functools
@@ -519,7 +519,9 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=20261214)
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument(
-        "--xla-default", action="store_true", help=f"do not set XLA_FLAGS={TUNED_XLA_FLAG}"
+        "--xla-default",
+        action="store_true",
+        help=f"keep XLA's default instead of XLA_FLAGS={TUNED_XLA_FLAG}",
     )
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
