@@ -197,3 +197,21 @@ def test_soft_shadows_example_smoke(tmp_path):
     assert (tmp_path / "soft_shadows.png").stat().st_size > 0
     assert (tmp_path / "soft_shadows_standard_error.png").stat().st_size > 0
     assert "mean standard error" in result.stdout
+
+
+def test_cornell_direct_example_smoke(tmp_path):
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "cornell_direct.py"), "--fast", "--spp", "4",
+         "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    for name in (
+        "cornell_direct.png",
+        "cornell_direct_standard_error.png",
+        "cornell_direct_mis.pfm",
+    ):
+        assert (tmp_path / name).stat().st_size > 0
+    image = render.read_pfm(tmp_path / "cornell_direct_mis.pfm")
+    assert image.shape == (32, 32, 3) and np.all(np.isfinite(image)) and image.max() > 1.0
+    assert result.stdout.count("efficiency") == 3

@@ -210,7 +210,8 @@ def render_direct(
     each light block, for the light's surface coordinates (u[1], u[2]), each with its own key
     and its rows permuted per pixel so that the strata of different groups are paired at random
     (with `jaxmc.points.stratified` every 2-D group has one sample per cell of an m × m grid,
-    `samples_per_pixel = m²`). Light selection and the BRDF's uniforms are independent. For
+    `samples_per_pixel = m²`). Light selection and the BRDF's uniforms are independent
+    (`jax.random.uniform`). For
     stratified points the reported standard error treats the samples as iid, which
     over-estimates the true error of a stratified mean (conservative).
 
@@ -268,8 +269,11 @@ def _render(
         pixel, index = inputs
         pixel_key = jax.random.fold_in(key, index)
         film = group(pixel_key, 0)
-        rest = points_module.independent(
-            jax.random.fold_in(pixel_key, 1 << 20), spp, dimension, dtype=dtype
+        # Threefry rather than `points.independent`: XLA fuses the cheap hash into each of its
+        # many consumers (intersection, sampling, MIS), recomputing it there; that made the
+        # BRDF-sampling program compile in 23 s instead of 3 s and run 35 % slower.
+        rest = jax.random.uniform(
+            jax.random.fold_in(pixel_key, 1 << 20), (spp, dimension), dtype=dtype
         )
         if light_blocks:
             surface = jnp.stack([group(pixel_key, 1 + j) for j in range(light_blocks)], axis=1)
