@@ -187,3 +187,22 @@ from ._render._direct import direct_illumination as direct_illumination  # noqa:
 from ._render._direct import render_direct as render_direct  # noqa: E402
 
 __all__ += ["STRATEGIES", "direct_dimension", "direct_illumination", "render_direct"]
+
+# --- Path tracing (fixed maximum depth, Russian roulette) ---------------------------------------
+from ._render._path import INTEGRATORS as INTEGRATORS  # noqa: E402
+from ._render._path import RUSSIAN_ROULETTE as RUSSIAN_ROULETTE  # noqa: E402
+from ._render._path import bounce_dimension as bounce_dimension  # noqa: E402
+from ._render._path import path_dimension as path_dimension  # noqa: E402
+from ._render._path import path_integrand as path_integrand  # noqa: E402
+from ._render._path import render_path as render_path  # noqa: E402
+from ._render._path import trace_path as trace_path  # noqa: E402
+
+__all__ += [
+    "INTEGRATORS",
+    "RUSSIAN_ROULETTE",
+    "bounce_dimension",
+    "path_dimension",
+    "path_integrand",
+    "render_path",
+    "trace_path",
+]

@@ -1,0 +1,359 @@
+"""Path tracing with a fixed maximum depth and stochastic termination.
+
+A path is a pure function of its primary-sample-space uniforms: `2` film coordinates, then one
+block of `bounce_dimension` uniforms per bounce, `path_dimension = 2 + (max_depth - 1) *
+bounce_dimension` in all. The depth loop is a `lax.scan` over the bounce blocks with an alive
+mask, so any point set (iid, stratified, Sobol'/Owen) can drive the whole path.
+
+Depth follows Mitsuba's `max_depth`: the number of path vertices. `max_depth = 1` returns the
+emission the camera sees, `2` adds direct lighting, and so on; bounce k (k = 1 .. max_depth - 1)
+samples a direction at vertex k and adds the emission found at vertex k + 1.
+
+Integrators:
+- `"path"`: next-event estimation (one light sample per vertex) and BRDF sampling combined by
+  the power heuristic (Veach's multi-sample MIS, counts (1, 1)), as Mitsuba's `path`.
+- `"implicit"`: the lecture's `getLi`: one BRDF-sampled secondary ray, emission added when the
+  path hits a light (weight 1), no light sampling.
+
+Russian roulette (`rr`, from vertex `rr_depth` on; survival uses the bounce's last uniform):
+- `"mitsuba"`: survive with q = min(max_c throughput_c, 0.95), throughput /= q (Mitsuba 3;
+  default `rr_depth = 5`).
+- `"pbrt"`: when max_c throughput_c < 1, terminate with probability 1 - max_c throughput_c,
+  else throughput /= max_c throughput_c (PBRT-v4's rule; default `rr_depth = 2`, PBRT's
+  `depth > 1`).
+- `"albedo"`: the lecture's rule: survive with probability rho = max_c of the material's albedo
+  bound (the reflectance of a Lambertian surface), throughput /= rho (default `rr_depth = 1`).
+- `"none"`: paths end only at `max_depth`.
+All are unbiased for the depth-limited integral (the survival probability is positive wherever
+the throughput is, and the weight divides by it).
+"""
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from .. import warp
+from .._distributions._base import safe_divide
+from ..estimators import Estimate
+from ._emitters import emitter_pdf, sample_emitter
+from ._geometry import offset_origin
+from ._scene import (
+    Scene,
+    apply_material,
+    closest_hit,
+    emitted_radiance,
+    material_eval,
+    material_pdf,
+    material_sample,
+    visible,
+)
+
+INTEGRATORS = ("path", "implicit")
+RUSSIAN_ROULETTE = ("mitsuba", "pbrt", "albedo", "none")
+DEFAULT_RR_DEPTH = {"mitsuba": 5, "pbrt": 2, "albedo": 1, "none": 1}
+_LIGHT_DIMENSION = 3
+_MITSUBA_MAX_SURVIVAL = 0.95
+
+
+def _has_lights(scene: Scene) -> bool:
+    return scene.emitters is not None and scene.emitters.num_emitters > 0
+
+
+def check_path_options(integrator: str, max_depth: int, rr: str, rr_depth: int | None) -> int:
+    """Validates the options and returns the effective `rr_depth` (static)."""
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}.")
+    if not isinstance(max_depth, int) or isinstance(max_depth, bool) or max_depth < 1:
+        raise ValueError(f"max_depth must be an int >= 1 (path vertices), got {max_depth!r}.")
+    if rr not in RUSSIAN_ROULETTE:
+        raise ValueError(f"rr must be one of {RUSSIAN_ROULETTE}, got {rr!r}.")
+    if rr_depth is None:
+        return DEFAULT_RR_DEPTH[rr]
+    if not isinstance(rr_depth, int) or isinstance(rr_depth, bool) or rr_depth < 1:
+        raise ValueError(f"rr_depth must be an int >= 1, got {rr_depth!r}.")
+    return rr_depth
+
+
+def bounce_dimension(scene: Scene, integrator: str = "path") -> int:
+    """Uniforms one bounce reads: light (3, `"path"` with lights only), BRDF, roulette (1)."""
+    light = _LIGHT_DIMENSION if integrator == "path" and _has_lights(scene) else 0
+    return light + scene.material_dimension + 1
+
+
+def path_dimension(scene: Scene, *, max_depth: int, integrator: str = "path") -> int:
+    """Primary-sample-space dimension of one camera path: `2 + (max_depth - 1) * bounce`."""
+    check_path_options(integrator, max_depth, "none", None)
+    return 2 + (max_depth - 1) * bounce_dimension(scene, integrator)
+
+
+def _power_weight(mine: Array, other: Array) -> Array:
+    """Power-heuristic weight mine² / (mine² + other²); 1 where the other density is 0."""
+    mine2, other2 = mine * mine, other * other
+    return jnp.where(other2 > 0.0, safe_divide(mine2, mine2 + other2), 1.0)
+
+
+def trace_path(
+    scene: Scene,
+    origin: Float[ArrayLike, "3"],
+    direction: Float[ArrayLike, "3"],
+    u: Float[ArrayLike, " dimension"],
+    *,
+    integrator: str = "path",
+    max_depth: int = 8,
+    rr: str = "mitsuba",
+    rr_depth: int | None = None,
+) -> Float[Array, "3"]:
+    """One primary estimate of the radiance arriving at `origin` from `direction`, shape `(3,)`.
+
+    Estimates the path-space integral over paths of at most `max_depth` vertices (the measure
+    is the product of the solid-angle measures of the sampled directions; as a function of `u`
+    it is an integral over the unit cube). See the module docstring for the integrators and the
+    Russian-roulette rules.
+
+    Args:
+        scene: the `Scene`.
+        origin, direction: the camera ray, shapes `(3,)`.
+        u: bounce uniforms in [0, 1), shape `((max_depth - 1) * bounce_dimension(scene,
+            integrator),)` (the film uniforms are not part of it).
+        integrator, max_depth, rr, rr_depth: static options.
+    """
+    rr_depth = check_path_options(integrator, max_depth, rr, rr_depth)
+    origin = jnp.asarray(origin)
+    dtype = origin.dtype
+    direction = jnp.asarray(direction, dtype)
+    per_bounce = bounce_dimension(scene, integrator)
+    u = jnp.asarray(u, dtype)
+    if u.shape != ((max_depth - 1) * per_bounce,):
+        raise ValueError(
+            f"u must have shape ({(max_depth - 1) * per_bounce},) for max_depth={max_depth}, "
+            f"got {u.shape}."
+        )
+    nee = integrator == "path" and _has_lights(scene)
+    light_dim = _LIGHT_DIMENSION if nee else 0
+    material_dim = scene.material_dimension
+
+    hit = closest_hit(scene, origin, direction)
+    radiance = emitted_radiance(scene, hit, direction).astype(dtype)
+    if max_depth == 1:
+        return radiance
+
+    def bounce(carry, inputs):
+        hit, direction, throughput, radiance, alive = carry
+        u_k, vertex = inputs
+        alive = alive & hit.valid
+        material = scene.material_of[jnp.maximum(hit.primitive, 0)]
+        # A dead path shades a harmless stand-in so no NaN reaches even masked lanes.
+        position = jnp.where(alive, hit.position, jnp.zeros_like(hit.position))
+        normal = jnp.where(alive, hit.normal, jnp.array([0.0, 0.0, 1.0], dtype))
+        frame = warp.coordinate_system(normal)
+        wo = warp.to_local(frame, -direction)
+        is_delta = apply_material(scene, material, lambda m: jnp.asarray(type(m).is_delta))
+
+        if nee:
+            light = sample_emitter(scene.emitters, position, u_k[:light_dim])
+            wi = warp.to_local(frame, light.direction.astype(dtype))
+            f = material_eval(scene, material, wo, wi)
+            cosine = jnp.maximum(wi[2], 0.0)
+            light_pdf = light.pdf.astype(dtype)
+            seen = visible(scene, position, light.point.astype(dtype), normal)
+            weight = _power_weight(light_pdf, material_pdf(scene, material, wo, wi))
+            value = f * light.radiance.astype(dtype) * cosine * safe_divide(weight, light_pdf)
+            use = alive & seen & (light_pdf > 0.0) & ~is_delta
+            radiance = radiance + jnp.where(use, throughput * value, 0.0)
+
+        sample = material_sample(scene, material, wo, u_k[light_dim : light_dim + material_dim])
+        throughput = throughput * sample.weight.astype(dtype)
+        alive = alive & (sample.pdf > 0.0)
+        survive_u = u_k[-1]
+        if rr != "none":
+            largest = jnp.max(throughput)
+            if rr == "mitsuba":
+                q = jnp.minimum(largest, _MITSUBA_MAX_SURVIVAL)
+            elif rr == "pbrt":
+                q = jnp.where(largest < 1.0, largest, 1.0)
+            else:
+                bound = apply_material(scene, material, lambda m: m.albedo_bound())
+                q = jnp.clip(jnp.max(bound).astype(dtype), 0.0, 1.0)
+            active = vertex >= rr_depth
+            survives = survive_u < q
+            alive = alive & (~active | survives)
+            throughput = jnp.where(
+                active, throughput * safe_divide(jnp.ones((), dtype), q), throughput
+            )
+        alive = alive & (jnp.max(throughput) > 0.0)
+
+        wi_world = warp.to_world(frame, sample.wi.astype(dtype))
+        next_hit = closest_hit(scene, offset_origin(position, normal, wi_world), wi_world)
+        emitted = emitted_radiance(scene, next_hit, wi_world).astype(dtype)
+        if nee:
+            emitter = scene.emitter_of[jnp.maximum(next_hit.primitive, 0)]
+            on_light = next_hit.valid & (emitter >= 0)
+            light_pdf = emitter_pdf(
+                scene.emitters, position, jnp.maximum(emitter, 0), next_hit.position
+            ).astype(dtype)
+            weight = _power_weight(sample.pdf.astype(dtype), jnp.where(on_light, light_pdf, 0.0))
+            emitted = emitted * jnp.where(is_delta | ~on_light, 1.0, weight)
+        radiance = radiance + jnp.where(alive, throughput * emitted, 0.0)
+        return (next_hit, wi_world, throughput, radiance, alive), None
+
+    blocks = u.reshape(max_depth - 1, per_bounce)
+    vertices = jnp.arange(1, max_depth, dtype=jnp.int32)
+    carry = (hit, direction, jnp.ones(3, dtype), radiance, jnp.asarray(True))
+    (_, _, _, radiance, _), _ = jax.lax.scan(bounce, carry, (blocks, vertices))
+    return radiance
+
+
+def path_integrand(
+    scene: Scene,
+    *,
+    integrator: str = "path",
+    max_depth: int = 8,
+    rr: str = "mitsuba",
+    rr_depth: int | None = None,
+) -> Callable[[Array, Array], Array]:
+    """`f(pixel, u) -> (3,)`: the box-filtered pixel integrand over `u` in [0,1)^path_dimension.
+
+    `pixel` is `(x, y)` int `(2,)`; `u[:2]` places the film point in the pixel, `u[2:]` drives
+    `trace_path`. Its mean over uniform `u` is the pixel's value (area average of radiance).
+    """
+    from ._camera import camera_ray
+
+    if scene.camera is None:
+        raise ValueError("the scene has no camera.")
+
+    def integrand(pixel, u):
+        origin, direction = camera_ray(scene.camera, pixel, u[:2])
+        return trace_path(
+            scene, origin, direction, u[2:], integrator=integrator, max_depth=max_depth,
+            rr=rr, rr_depth=rr_depth,
+        )  # fmt: skip
+
+    return integrand
+
+
+def _accepts_start(points: Callable) -> bool:
+    import inspect
+
+    try:
+        return "start" in inspect.signature(points).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def render_path(
+    scene: Scene,
+    samples_per_pixel: int,
+    *,
+    key,
+    integrator: str = "path",
+    max_depth: int = 8,
+    rr: str = "mitsuba",
+    rr_depth: int | None = None,
+    points: Callable | None = None,
+    samples_per_pass: int | None = None,
+    chunk_pixels: int = 1024,
+    progress: bool = False,
+) -> Estimate:
+    """Path-traced image of the scene's camera, as one `Estimate` per pixel.
+
+    Each pixel value is the box-filtered integral (pixel area average) of the radiance, as an
+    integral over the path's primary-sample space [0,1)^path_dimension (Lebesgue measure; see
+    `trace_path`). Per pixel, `points(key_pixel, n, path_dimension)` drives the whole path
+    (film point first, then the bounces in order, so the best-distributed coordinates of a
+    low-discrepancy set go to the film and the first bounce). The image is rendered in passes
+    of `samples_per_pass` samples per pixel, merged with `jaxmc.combine`; a point set with a
+    `start` argument (`independent`, `sobol`, `halton`) continues its per-pixel sequence from
+    pass to pass, others get a fresh key per pass. Pixels are evaluated `chunk_pixels` at a
+    time (`lax.map`), so about `chunk_pixels * samples_per_pass` paths are alive at once.
+
+    The reported standard error is that of iid samples (the spread of the contributions over
+    the square root of their count); for stratified or QMC points it over-states the error.
+
+    Args:
+        scene: the `Scene`, with a camera.
+        samples_per_pixel: total samples per pixel (a multiple of `samples_per_pass`).
+        key: a typed key.
+        integrator, max_depth, rr, rr_depth: see `trace_path` (static).
+        points: point-set function `(key, num_points, dimension, ...)`; default
+            `jaxmc.points.independent`.
+        samples_per_pass: samples per pixel per compiled pass (default: all, at most 64).
+        chunk_pixels: pixels per `lax.map` step.
+        progress: show a tqdm bar over passes.
+
+    Returns:
+        `Estimate` with `mean`, `standard_deviation` `(height, width, 3)` and `count`,
+        `num_samples`, `num_invalid` `(height, width, 1)`.
+    """
+    from .. import points as points_module
+    from ..estimators import combine
+
+    if scene.camera is None:
+        raise ValueError("render_path needs a scene with a camera.")
+    rr_depth = check_path_options(integrator, max_depth, rr, rr_depth)
+    if not isinstance(samples_per_pixel, int) or samples_per_pixel < 1:
+        raise ValueError(f"samples_per_pixel must be a positive int, got {samples_per_pixel!r}.")
+    if samples_per_pass is None:
+        samples_per_pass = min(samples_per_pixel, 64)
+    if not isinstance(samples_per_pass, int) or samples_per_pass < 1:
+        raise ValueError(f"samples_per_pass must be a positive int, got {samples_per_pass!r}.")
+    if samples_per_pixel % samples_per_pass:
+        raise ValueError(
+            f"samples_per_pixel ({samples_per_pixel}) must be a multiple of samples_per_pass "
+            f"({samples_per_pass})."
+        )
+    if not isinstance(chunk_pixels, int) or chunk_pixels < 1:
+        raise ValueError(f"chunk_pixels must be a positive int, got {chunk_pixels!r}.")
+    points = points_module.independent if points is None else points
+    passes = samples_per_pixel // samples_per_pass
+    continues = _accepts_start(points)
+    dtype = scene.camera.to_world.dtype
+    options = (integrator, max_depth, rr, rr_depth, points, samples_per_pass, chunk_pixels, dtype)
+    total = None
+    steps = range(passes)
+    if progress:
+        from tqdm.auto import tqdm
+
+        steps = tqdm(steps, desc=f"{integrator} {samples_per_pixel} spp", unit="pass")
+    for index in steps:
+        if continues:
+            pass_key, start = key, index * samples_per_pass
+        else:
+            pass_key, start = jax.random.fold_in(key, index), 0
+        estimate = _render_pass(scene, pass_key, jnp.asarray(start, jnp.uint32), *options)
+        total = estimate if total is None else combine(total, estimate)
+    return total
+
+
+def _render_pass_impl(
+    scene, key, start, integrator, max_depth, rr, rr_depth, points, spp, chunk_pixels, dtype
+):
+    from ..estimators import from_contributions
+    from ._camera import pixel_coordinates
+
+    camera = scene.camera
+    dimension = path_dimension(scene, max_depth=max_depth, integrator=integrator)
+    integrand = path_integrand(
+        scene, integrator=integrator, max_depth=max_depth, rr=rr, rr_depth=rr_depth
+    )
+    pixels = pixel_coordinates(camera)
+    indices = jnp.arange(pixels.shape[0], dtype=jnp.uint32)
+    continues = _accepts_start(points)
+
+    def pixel_estimate(inputs):
+        pixel, index = inputs
+        pixel_key = jax.random.fold_in(key, index)
+        if continues:
+            u = points(pixel_key, spp, dimension, start=start, dtype=dtype)
+        else:
+            u = points(pixel_key, spp, dimension, dtype=dtype)
+        values = jax.vmap(lambda row: integrand(pixel, row))(u)
+        return from_contributions(values)
+
+    estimates = jax.lax.map(pixel_estimate, (pixels, indices), batch_size=chunk_pixels)
+    shape = (camera.height, camera.width)
+    return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
+
+
+_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(3, 11)))
