@@ -1,0 +1,191 @@
+"""The path tracer: furnace unbiasedness per integrator and roulette rule, Mitsuba's Cornell box
+image mean, options, point sets, and gradients."""
+
+import json
+import pathlib
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxmc import points, render, warp
+
+DATA = pathlib.Path(__file__).parent / "data"
+ALBEDO = (0.3, 0.5, 0.7)  # per channel, so roulette on max(throughput) differs from each channel
+EMISSION = 1.0
+MAX_DEPTH = 6
+
+
+def _fast_jit(function):
+    """jit at XLA optimization level 0: these programs run in well under a second, so the
+    seconds full optimization spends compiling them would be the tests' main cost."""
+
+    def run(*args):
+        lowered = jax.jit(function).lower(*args)
+        return lowered.compile(compiler_options={"xla_backend_optimization_level": 0})(*args)
+
+    return run
+
+
+def _furnace_paths(integrator, rr, rr_depth, num_paths, key, dtype):
+    scene = render.furnace_sphere(ALBEDO, EMISSION, subdivisions=1, dtype=dtype)
+    dimension = render.path_dimension(scene, max_depth=MAX_DEPTH, integrator=integrator)
+
+    def run(scene, u):
+        def one(row):
+            direction = warp.square_to_uniform_sphere(row[:2])
+            return render.trace_path(
+                scene, jnp.zeros(3, dtype), direction, row[2:], integrator=integrator,
+                max_depth=MAX_DEPTH, rr=rr, rr_depth=rr_depth,
+            )  # fmt: skip
+
+        return jax.vmap(one)(u)
+
+    u = points.independent(key, num_paths, dimension, dtype=dtype)
+    return np.asarray(_fast_jit(run)(scene, u), np.float64)
+
+
+def _furnace_exact() -> np.ndarray:
+    # At most MAX_DEPTH vertices: Le (1 + a + ... + a^(D-1)) per channel.
+    albedo = np.asarray(ALBEDO)
+    return EMISSION * (1.0 - albedo**MAX_DEPTH) / (1.0 - albedo)
+
+
+CASES = [
+    ("path", "mitsuba", 2),
+    ("path", "pbrt", None),
+    ("path", "albedo", None),
+    ("path", "none", None),
+    ("implicit", "albedo", None),
+    ("implicit", "mitsuba", 2),
+    ("implicit", "pbrt", None),
+]
+
+
+@pytest.mark.parametrize("integrator, rr, rr_depth", CASES)
+def test_furnace_within_five_sigma(integrator, rr, rr_depth, key):
+    # Can fail: a missing 1/q after roulette, an MIS weight pair that does not sum to one, a
+    # light sample counted twice (NEE and the BRDF hit) or an off-by-one in the depth would
+    # move the mean by far more than 5 standard errors (about 0.3 % here).
+    values = _furnace_paths(integrator, rr, rr_depth, 2**15, key, jnp.float32)
+    assert np.all(np.isfinite(values))
+    mean = values.mean(axis=0)
+    error = values.std(axis=0, ddof=1) / np.sqrt(values.shape[0])
+    exact = _furnace_exact()
+    assert np.all(error < 0.01 * exact)
+    np.testing.assert_array_less(np.abs(mean - exact), 5.0 * error + 1e-6 * exact)
+
+
+@pytest.mark.parametrize("integrator, rr", [("path", "mitsuba"), ("implicit", "albedo")])
+def test_furnace_float64(integrator, rr, key):
+    with jax.enable_x64(True):
+        values = _furnace_paths(integrator, rr, 2, 2**14, key, jnp.float64)
+    mean = values.mean(axis=0)
+    error = values.std(axis=0, ddof=1) / np.sqrt(values.shape[0])
+    np.testing.assert_array_less(np.abs(mean - _furnace_exact()), 5.0 * error)
+
+
+def test_furnace_without_roulette_is_exact_for_implicit(key):
+    # Lambertian cosine sampling has weight = albedo exactly, and every direction sees the
+    # same emission: without roulette each implicit path returns the exact answer.
+    values = _furnace_paths("implicit", "none", None, 256, key, jnp.float32)
+    np.testing.assert_allclose(values, np.broadcast_to(_furnace_exact(), values.shape), rtol=1e-5)
+
+
+def test_max_depth_one_is_the_emission_seen():
+    scene = render.cornell_box(width=4, height=4)
+    light = next(iter(scene.primitives_of("light")))
+    # A ray from below the light straight up hits its emitting side.
+    origin, direction = jnp.array([0.0, 0.5, 0.0]), jnp.array([0.0, 1.0, 0.0])
+    value = render.trace_path(scene, origin, direction, jnp.zeros(0), max_depth=1)
+    hit = render.closest_hit(scene, origin, direction)
+    assert int(hit.primitive) == light
+    np.testing.assert_allclose(value, render.emitted_radiance(scene, hit, direction))
+
+
+def test_dimensions_and_bad_options():
+    scene = render.cornell_box(width=4, height=4)
+    # Lambertian only: 2 BRDF uniforms, 3 light uniforms, 1 roulette uniform per bounce.
+    assert render.bounce_dimension(scene, "path") == 6
+    assert render.bounce_dimension(scene, "implicit") == 3
+    assert render.path_dimension(scene, max_depth=8) == 2 + 7 * 6
+    assert render.path_dimension(scene, max_depth=1) == 2
+    with pytest.raises(ValueError, match="integrator"):
+        render.path_dimension(scene, max_depth=3, integrator="bidirectional")
+    with pytest.raises(ValueError, match="max_depth"):
+        render.path_dimension(scene, max_depth=0)
+    with pytest.raises(ValueError, match="rr must be"):
+        render.render_path(scene, 4, key=jax.random.key(0), rr="sometimes")
+    with pytest.raises(ValueError, match="multiple of samples_per_pass"):
+        render.render_path(scene, 6, key=jax.random.key(0), samples_per_pass=4)
+    with pytest.raises(ValueError, match="u must have shape"):
+        render.trace_path(scene, jnp.zeros(3), jnp.ones(3), jnp.zeros(5), max_depth=3)
+
+
+def test_cornell_box_matches_mitsuba_away_from_the_light(key):
+    # Mitsuba 3.9.1 `path` (max_depth 8, rr_depth 5, box filter, 8192 spp) reduced to 32 x 32
+    # block means (tests/data/cornell_path_mitsuba_32.npy); a box-filtered pixel is the area
+    # average of the radiance, so averaging blocks again gives the 16 x 16 reference exactly.
+    # The four pixels that see the light (radiance ~ 17 against ~ 0.2, most of the image's
+    # variance) are left out of the region mean. Can fail: a 1 % change of any wall's albedo, a
+    # missing bounce, a biased roulette or MIS weights that do not sum to one move the region
+    # mean by several of its standard errors (about 0.35 %).
+    reference = json.loads((DATA / "cornell_path_mitsuba.json").read_text())
+    blocks = np.load(DATA / reference["image_32"]).astype(np.float64)
+    expected = blocks.reshape(16, 2, 16, 2, 3).mean(axis=(1, 3))
+    region = expected.max(axis=-1) < 1.0
+    assert region.sum() == 16 * 16 - 4
+    scene = render.cornell_box(width=16, height=16)
+    image = render.render_path(scene, 256, key=key, max_depth=8, rr="mitsuba", rr_depth=5)
+    mean = np.asarray(image.mean, np.float64)
+    error = np.asarray(image.standard_error, np.float64)
+    assert np.all(np.isfinite(mean)) and int(np.asarray(image.num_invalid).sum()) == 0
+    jaxmc_mean = mean[region].mean(axis=0)
+    jaxmc_error = np.sqrt((error[region] ** 2).sum(axis=0)) / region.sum()
+    assert np.all(jaxmc_error < 0.005 * jaxmc_mean)
+    np.testing.assert_array_less(
+        np.abs(jaxmc_mean - expected[region].mean(axis=0)), 3 * jaxmc_error
+    )
+
+
+def test_passes_continue_the_point_sequence(key):
+    # Two passes of 8 with a `start`-aware point set equal one pass of 16 (same points).
+    scene = render.cornell_box(width=4, height=4)
+    options = dict(key=key, max_depth=3, points=points.sobol)
+    one = render.render_path(scene, 16, samples_per_pass=16, **options)
+    two = render.render_path(scene, 16, samples_per_pass=8, **options)
+    np.testing.assert_allclose(two.mean, one.mean, rtol=2e-5, atol=1e-6)
+    np.testing.assert_allclose(two.standard_deviation, one.standard_deviation, rtol=1e-3, atol=1e-6)
+    np.testing.assert_array_equal(two.count, one.count)
+
+
+def test_gradients_match_central_differences(key):
+    # d(image mean)/d(scale) for the white albedo and the light's radiance, with common random
+    # numbers: the same uniforms for every evaluation, so the difference quotient has no noise
+    # from resampling. Can fail: a stop_gradient or a `where` that blocks the path.
+    scene = render.cornell_box(width=4, height=4)
+    white = scene.materials[0]
+
+    def loss(scales):
+        albedo_scale, light_scale = scales[0], scales[1]
+        changed = eqx.tree_at(
+            lambda s: s.materials[0].reflectance, scene,
+            white.reflectance.at[0].multiply(albedo_scale),
+        )  # fmt: skip
+        changed = eqx.tree_at(
+            lambda s: s.emitters.rectangles.radiance, changed,
+            scene.emitters.rectangles.radiance * light_scale,
+        )  # fmt: skip
+        image = render.render_path(changed, 8, key=key, max_depth=4, rr="none")
+        return jnp.mean(image.mean)
+
+    scales = jnp.array([1.0, 1.0])
+    gradient = np.asarray(jax.grad(loss)(scales))
+    assert np.all(np.isfinite(gradient)) and np.all(gradient > 0)
+    step = 1e-2
+    for axis in range(2):
+        bump = jnp.zeros(2).at[axis].set(step)
+        central = (float(loss(scales + bump)) - float(loss(scales - bump))) / (2 * step)
+        np.testing.assert_allclose(gradient[axis], central, rtol=2e-2)
