@@ -206,3 +206,7 @@ __all__ += [
     "render_path",
     "trace_path",
 ]
+from ._render._distribution import distribution_dimension as distribution_dimension  # noqa: E402
+from ._render._distribution import trace_distribution as trace_distribution  # noqa: E402
+
+__all__ += ["distribution_dimension", "trace_distribution"]

@@ -189,3 +189,51 @@ def test_gradients_match_central_differences(key):
         bump = jnp.zeros(2).at[axis].set(step)
         central = (float(loss(scales + bump)) - float(loss(scales - bump))) / (2 * step)
         np.testing.assert_allclose(gradient[axis], central, rtol=2e-2)
+
+
+def _furnace_distribution(branching, threshold, num_paths, key, max_depth=4):
+    scene = render.furnace_sphere(ALBEDO, EMISSION, subdivisions=1)
+    dimension = render.distribution_dimension(scene, max_depth=max_depth, branching=branching)
+
+    def run(scene, u):
+        def one(row):
+            direction = warp.square_to_uniform_sphere(row[:2])
+            return render.trace_distribution(
+                scene, jnp.zeros(3), direction, row[2:], max_depth=max_depth,
+                branching=branching, threshold=threshold,
+            )  # fmt: skip
+
+        return jax.vmap(one)(u)
+
+    u = points.independent(key, num_paths, dimension + 2)
+    values = np.asarray(_fast_jit(run)(scene, u), np.float64)
+    albedo = np.asarray(ALBEDO)
+    return values, EMISSION * (1.0 - albedo**max_depth) / (1.0 - albedo)
+
+
+def test_distribution_ray_tracing_furnace(key):
+    # Unbiased without the threshold. With threshold 0.2 the third level's rays (weight
+    # max_c (a_c/2)^2 = 0.1225) are never traced, which drops the a^3 Le term: the estimate
+    # must come out low by many standard errors (the bias the docs measure).
+    values, exact = _furnace_distribution(2, 0.0, 2**13, key)
+    mean = values.mean(axis=0)
+    error = values.std(axis=0, ddof=1) / np.sqrt(values.shape[0])
+    np.testing.assert_array_less(np.abs(mean - exact), 5.0 * error)
+    biased, _ = _furnace_distribution(2, 0.2, 2**13, key)
+    biased_mean = biased.mean(axis=0)
+    assert np.all(biased_mean < exact - 5.0 * error), (biased_mean, exact, error)
+    np.testing.assert_allclose(biased_mean, exact - np.asarray(ALBEDO) ** 3, atol=5 * error.max())
+
+
+def test_distribution_options():
+    scene = render.cornell_box(width=4, height=4)
+    with pytest.raises(ValueError, match="no Russian roulette"):
+        render.render_path(scene, 4, key=jax.random.key(0), integrator="distribution", rr="pbrt")
+    with pytest.raises(ValueError, match="branching"):
+        render.render_path(scene, 4, key=jax.random.key(0), integrator="distribution", branching=0)
+    # Two levels of 5 uniforms (3 light + 2 BRDF) plus 2 x 2 secondary BRDF uniforms on level 1.
+    assert render.distribution_dimension(scene, max_depth=3, branching=2) == 5 + 4 + 2 * 5
+    image = render.render_path(
+        scene, 4, key=jax.random.key(0), integrator="distribution", max_depth=3, branching=2
+    )
+    assert np.all(np.isfinite(np.asarray(image.mean))) and image.mean.shape == (4, 4, 3)

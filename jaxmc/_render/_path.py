@@ -37,6 +37,11 @@ from jaxtyping import Array, ArrayLike, Float
 from .. import warp
 from .._distributions._base import safe_divide
 from ..estimators import Estimate
+from ._distribution import (
+    check_distribution_options,
+    distribution_dimension,
+    trace_distribution,
+)
 from ._emitters import emitter_pdf, sample_emitter
 from ._geometry import offset_origin
 from ._scene import (
@@ -50,9 +55,10 @@ from ._scene import (
     visible,
 )
 
-INTEGRATORS = ("path", "implicit")
+INTEGRATORS = ("path", "implicit", "distribution")
 RUSSIAN_ROULETTE = ("mitsuba", "pbrt", "albedo", "none")
 DEFAULT_RR_DEPTH = {"mitsuba": 5, "pbrt": 2, "albedo": 1, "none": 1}
+DEFAULT_RR = {"path": "mitsuba", "implicit": "albedo", "distribution": "none"}
 _LIGHT_DIMENSION = 3
 _MITSUBA_MAX_SURVIVAL = 0.95
 
@@ -61,19 +67,29 @@ def _has_lights(scene: Scene) -> bool:
     return scene.emitters is not None and scene.emitters.num_emitters > 0
 
 
-def check_path_options(integrator: str, max_depth: int, rr: str, rr_depth: int | None) -> int:
-    """Validates the options and returns the effective `rr_depth` (static)."""
+def check_path_options(
+    integrator: str, max_depth: int, rr: str | None, rr_depth: int | None
+) -> tuple[str, int]:
+    """Validates the options; returns the effective `(rr, rr_depth)` (static).
+
+    `rr=None` picks the integrator's default (`DEFAULT_RR`): `"mitsuba"` for `"path"`,
+    `"albedo"` (the lecture's rule) for `"implicit"`, `"none"` for `"distribution"` (which has
+    no roulette: it raises for any other rule).
+    """
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}.")
     if not isinstance(max_depth, int) or isinstance(max_depth, bool) or max_depth < 1:
         raise ValueError(f"max_depth must be an int >= 1 (path vertices), got {max_depth!r}.")
+    rr = DEFAULT_RR[integrator] if rr is None else rr
     if rr not in RUSSIAN_ROULETTE:
         raise ValueError(f"rr must be one of {RUSSIAN_ROULETTE}, got {rr!r}.")
+    if integrator == "distribution" and rr != "none":
+        raise ValueError("the distribution integrator has no Russian roulette: use rr='none'.")
     if rr_depth is None:
-        return DEFAULT_RR_DEPTH[rr]
+        return rr, DEFAULT_RR_DEPTH[rr]
     if not isinstance(rr_depth, int) or isinstance(rr_depth, bool) or rr_depth < 1:
         raise ValueError(f"rr_depth must be an int >= 1, got {rr_depth!r}.")
-    return rr_depth
+    return rr, rr_depth
 
 
 def bounce_dimension(scene: Scene, integrator: str = "path") -> int:
@@ -82,9 +98,17 @@ def bounce_dimension(scene: Scene, integrator: str = "path") -> int:
     return light + scene.material_dimension + 1
 
 
-def path_dimension(scene: Scene, *, max_depth: int, integrator: str = "path") -> int:
-    """Primary-sample-space dimension of one camera path: `2 + (max_depth - 1) * bounce`."""
+def path_dimension(
+    scene: Scene, *, max_depth: int, integrator: str = "path", branching: int = 4
+) -> int:
+    """Primary-sample-space dimension of one camera sample (film coordinates included).
+
+    `2 + (max_depth - 1) * bounce_dimension` for `"path"` and `"implicit"`; for
+    `"distribution"`, 2 + the tree's uniforms (`distribution_dimension`).
+    """
     check_path_options(integrator, max_depth, "none", None)
+    if integrator == "distribution":
+        return 2 + distribution_dimension(scene, max_depth=max_depth, branching=branching)
     return 2 + (max_depth - 1) * bounce_dimension(scene, integrator)
 
 
@@ -102,7 +126,7 @@ def trace_path(
     *,
     integrator: str = "path",
     max_depth: int = 8,
-    rr: str = "mitsuba",
+    rr: str | None = None,
     rr_depth: int | None = None,
 ) -> Float[Array, "3"]:
     """One primary estimate of the radiance arriving at `origin` from `direction`, shape `(3,)`.
@@ -117,9 +141,12 @@ def trace_path(
         origin, direction: the camera ray, shapes `(3,)`.
         u: bounce uniforms in [0, 1), shape `((max_depth - 1) * bounce_dimension(scene,
             integrator),)` (the film uniforms are not part of it).
-        integrator, max_depth, rr, rr_depth: static options.
+        integrator: `"path"` or `"implicit"` (static; see `trace_distribution` for the third).
+        max_depth, rr, rr_depth: static options (`rr=None`: the integrator's default).
     """
-    rr_depth = check_path_options(integrator, max_depth, rr, rr_depth)
+    if integrator == "distribution":
+        raise ValueError("use trace_distribution for the distribution integrator.")
+    rr, rr_depth = check_path_options(integrator, max_depth, rr, rr_depth)
     origin = jnp.asarray(origin)
     dtype = origin.dtype
     direction = jnp.asarray(direction, dtype)
@@ -210,13 +237,16 @@ def path_integrand(
     *,
     integrator: str = "path",
     max_depth: int = 8,
-    rr: str = "mitsuba",
+    rr: str | None = None,
     rr_depth: int | None = None,
+    branching: int = 4,
+    threshold: float = 0.0,
 ) -> Callable[[Array, Array], Array]:
     """`f(pixel, u) -> (3,)`: the box-filtered pixel integrand over `u` in [0,1)^path_dimension.
 
     `pixel` is `(x, y)` int `(2,)`; `u[:2]` places the film point in the pixel, `u[2:]` drives
-    `trace_path`. Its mean over uniform `u` is the pixel's value (area average of radiance).
+    `trace_path` (or `trace_distribution` with `branching` and `threshold`). Its mean over
+    uniform `u` is the pixel's value (area average of radiance).
     """
     from ._camera import camera_ray
 
@@ -225,6 +255,11 @@ def path_integrand(
 
     def integrand(pixel, u):
         origin, direction = camera_ray(scene.camera, pixel, u[:2])
+        if integrator == "distribution":
+            return trace_distribution(
+                scene, origin, direction, u[2:], max_depth=max_depth, branching=branching,
+                threshold=threshold,
+            )  # fmt: skip
         return trace_path(
             scene, origin, direction, u[2:], integrator=integrator, max_depth=max_depth,
             rr=rr, rr_depth=rr_depth,
@@ -249,8 +284,10 @@ def render_path(
     key,
     integrator: str = "path",
     max_depth: int = 8,
-    rr: str = "mitsuba",
+    rr: str | None = None,
     rr_depth: int | None = None,
+    branching: int = 4,
+    threshold: float = 0.0,
     points: Callable | None = None,
     samples_per_pass: int | None = None,
     chunk_pixels: int = 1024,
@@ -275,7 +312,11 @@ def render_path(
         scene: the `Scene`, with a camera.
         samples_per_pixel: total samples per pixel (a multiple of `samples_per_pass`).
         key: a typed key.
-        integrator, max_depth, rr, rr_depth: see `trace_path` (static).
+        integrator: `"path"` (NEE + MIS), `"implicit"` or `"distribution"` (static).
+        max_depth, rr, rr_depth: see `trace_path` (static; `rr=None`: the integrator's
+            default).
+        branching, threshold: the distribution integrator's secondary rays per vertex and
+            termination threshold (see `trace_distribution`).
         points: point-set function `(key, num_points, dimension, ...)`; default
             `jaxmc.points.independent`.
         samples_per_pass: samples per pixel per compiled pass (default: all, at most 64).
@@ -291,7 +332,9 @@ def render_path(
 
     if scene.camera is None:
         raise ValueError("render_path needs a scene with a camera.")
-    rr_depth = check_path_options(integrator, max_depth, rr, rr_depth)
+    rr, rr_depth = check_path_options(integrator, max_depth, rr, rr_depth)
+    if integrator == "distribution":
+        check_distribution_options(max_depth, branching, threshold)
     if not isinstance(samples_per_pixel, int) or samples_per_pixel < 1:
         raise ValueError(f"samples_per_pixel must be a positive int, got {samples_per_pixel!r}.")
     if samples_per_pass is None:
@@ -309,7 +352,10 @@ def render_path(
     passes = samples_per_pixel // samples_per_pass
     continues = _accepts_start(points)
     dtype = scene.camera.to_world.dtype
-    options = (integrator, max_depth, rr, rr_depth, points, samples_per_pass, chunk_pixels, dtype)
+    options = (
+        integrator, max_depth, rr, rr_depth, float(threshold), branching, points,
+        samples_per_pass, chunk_pixels, dtype,
+    )  # fmt: skip
     total = None
     steps = range(passes)
     if progress:
@@ -327,16 +373,20 @@ def render_path(
 
 
 def _render_pass_impl(
-    scene, key, start, integrator, max_depth, rr, rr_depth, points, spp, chunk_pixels, dtype
-):
+    scene, key, start, integrator, max_depth, rr, rr_depth, threshold, branching, points, spp,
+    chunk_pixels, dtype,
+):  # fmt: skip
     from ..estimators import from_contributions
     from ._camera import pixel_coordinates
 
     camera = scene.camera
-    dimension = path_dimension(scene, max_depth=max_depth, integrator=integrator)
-    integrand = path_integrand(
-        scene, integrator=integrator, max_depth=max_depth, rr=rr, rr_depth=rr_depth
+    dimension = path_dimension(
+        scene, max_depth=max_depth, integrator=integrator, branching=branching
     )
+    integrand = path_integrand(
+        scene, integrator=integrator, max_depth=max_depth, rr=rr, rr_depth=rr_depth,
+        branching=branching, threshold=threshold,
+    )  # fmt: skip
     pixels = pixel_coordinates(camera)
     indices = jnp.arange(pixels.shape[0], dtype=jnp.uint32)
     continues = _accepts_start(points)
@@ -356,4 +406,4 @@ def _render_pass_impl(
     return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
 
 
-_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(3, 11)))
+_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(3, 13)))
