@@ -1,4 +1,4 @@
-"""`python -m jaxmc`: command-line entry points (`report genz ...`)."""
+"""`python -m jaxmc`: command-line entry points (`report genz ...`, `render ...`)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,15 @@ runs jaxmc's estimators (MC, randomised QMC with Sobol'-Owen, lattice and Halton
 importance sampling where the integrand is separable) on the six Genz test families drawn by
 Cuba's difficulty protocol, measures error against sample count and against wall time, and
 writes summary.md (tables), one JSON/CSV/PNG per integrand and overview.png to --out.
+
+  python -m jaxmc render cornell-box --spp 64 --integrator path --sampler sobol --out cornell.png
+
+path-traces a built-in scene and writes the sRGB PNG, a linear PFM (HDR) and a per-pixel
+standard-error PFM next to it, then prints one line: time, paths per second, image mean.
 """
+
+SCENES = ("cornell-box", "soft-shadows", "furnace")
+SAMPLERS = ("independent", "stratified", "sobol", "halton")
 
 
 def _budget(text: str) -> int:
@@ -92,12 +100,107 @@ def _parser() -> argparse.ArgumentParser:
     genz.add_argument("--float32", action="store_true", help="run in float32 instead of float64")
     genz.add_argument("--seed", type=int, default=20261214, help="seed of the study's key")
     genz.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    from ._render._path import INTEGRATORS, RUSSIAN_ROULETTE
+
+    render = commands.add_parser(
+        "render",
+        help="path-trace a built-in scene",
+        description=(
+            "Render a built-in scene with jaxmc.render.render_path and write <out> (sRGB PNG), "
+            "<out stem>.pfm (linear HDR) and <out stem>_standard_error.pfm."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    render.add_argument("scene", choices=SCENES, help="which built-in scene")
+    render.add_argument("--spp", type=int, default=64, help="samples per pixel")
+    render.add_argument("--integrator", default="path", choices=INTEGRATORS)
+    render.add_argument("--sampler", default="independent", choices=SAMPLERS)
+    render.add_argument("--max-depth", type=int, default=8, help="path vertices (Mitsuba)")
+    render.add_argument(
+        "--rr", default=None, choices=RUSSIAN_ROULETTE, help="Russian roulette rule"
+    )
+    render.add_argument("--rr-depth", type=int, default=None, help="first vertex with RR")
+    render.add_argument("--branching", type=int, default=4, help="distribution: rays/vertex")
+    render.add_argument("--size", type=int, nargs=2, default=None, metavar=("W", "H"))
+    render.add_argument("--samples-per-pass", type=int, default=None, help="spp per compiled pass")
+    render.add_argument("--exposure", type=float, default=0.0, help="PNG exposure (stops)")
+    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--out", default="render.png", help="output PNG path")
+    render.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
+
+
+def _render(arguments) -> int:
+    import pathlib
+    import time
+
+    import jax
+    import numpy as np
+
+    from . import points, render
+
+    width, height = arguments.size if arguments.size else (None, None)
+    if arguments.scene == "cornell-box":
+        scene = render.cornell_box(width=width or 256, height=height or 256)
+    elif arguments.scene == "soft-shadows":
+        scene = render.soft_shadow_scene(width=width or 256, height=height or 192)
+    else:
+        scene = render.furnace_sphere(width=width or 64, height=height or 64)
+    sampler = {
+        "independent": points.independent,
+        "stratified": points.stratified,
+        "sobol": points.sobol,
+        "halton": points.halton,
+    }[arguments.sampler]
+    out = pathlib.Path(arguments.out)
+    if out.suffix.lower() != ".png":
+        print(f"--out must end in .png, got {out}", file=sys.stderr)
+        return 2
+    out.parent.mkdir(parents=True, exist_ok=True)
+    passes = []
+    per_pass = arguments.samples_per_pass or min(arguments.spp, 16)
+    start = time.perf_counter()
+    try:
+        image = render.render_path(
+            scene, arguments.spp, key=jax.random.key(arguments.seed),
+            integrator=arguments.integrator, max_depth=arguments.max_depth, rr=arguments.rr,
+            rr_depth=arguments.rr_depth, branching=arguments.branching, points=sampler,
+            samples_per_pass=per_pass, progress=not arguments.no_progress,
+            on_pass=lambda index, seconds: passes.append(seconds),
+        )  # fmt: skip
+        mean = np.asarray(jax.block_until_ready(image.mean))
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    seconds = time.perf_counter() - start
+    render.write_png(out, mean, arguments.exposure)
+    render.write_pfm(out.with_suffix(".pfm"), mean)
+    render.write_pfm(
+        out.with_name(out.stem + "_standard_error.pfm"), np.asarray(image.standard_error)
+    )
+    pixels = scene.camera.width * scene.camera.height
+    if len(passes) > 1:
+        rate = pixels * per_pass * (len(passes) - 1) / sum(passes[1:])
+        speed = (
+            f"{rate / 1e6:.3f} M paths/s after the first pass ({passes[0]:.2f} s with compilation)"
+        )
+    else:
+        speed = f"{pixels * per_pass / passes[0] / 1e6:.3f} M paths/s including compilation"
+    print(
+        f"{arguments.scene} {scene.camera.width}x{scene.camera.height} {arguments.spp} spp "
+        f"{arguments.integrator}/{arguments.sampler}: {seconds:.2f} s, {speed}, "
+        f"image mean {mean.mean(axis=(0, 1)).round(5)}; "
+        f"wrote {out}, {out.with_suffix('.pfm')}, {out.stem}_standard_error.pfm"
+    )
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     """Parses `argv` (default `sys.argv[1:]`), runs the command and returns its exit status."""
     arguments = _parser().parse_args(argv)
+    if arguments.command == "render":
+        return _render(arguments)
     if arguments.command == "report" and arguments.study == "genz":
         import jax
 

@@ -192,6 +192,7 @@ __all__ += ["STRATEGIES", "direct_dimension", "direct_illumination", "render_dir
 from ._render._path import INTEGRATORS as INTEGRATORS  # noqa: E402
 from ._render._path import RUSSIAN_ROULETTE as RUSSIAN_ROULETTE  # noqa: E402
 from ._render._path import bounce_dimension as bounce_dimension  # noqa: E402
+from ._render._path import padded_stratified as padded_stratified  # noqa: E402
 from ._render._path import path_dimension as path_dimension  # noqa: E402
 from ._render._path import path_integrand as path_integrand  # noqa: E402
 from ._render._path import render_path as render_path  # noqa: E402
@@ -201,6 +202,7 @@ __all__ += [
     "INTEGRATORS",
     "RUSSIAN_ROULETTE",
     "bounce_dimension",
+    "padded_stratified",
     "path_dimension",
     "path_integrand",
     "render_path",

@@ -237,3 +237,35 @@ def test_distribution_options():
         scene, 4, key=jax.random.key(0), integrator="distribution", max_depth=3, branching=2
     )
     assert np.all(np.isfinite(np.asarray(image.mean))) and image.mean.shape == (4, 4, 3)
+
+
+def test_padded_stratified_has_one_point_per_cell_in_every_pair(key):
+    u = np.asarray(render.padded_stratified(key, 16, 5))
+    assert u.shape == (16, 5) and np.all((u >= 0) & (u < 1))
+    for first in (0, 2):
+        cells = np.floor(u[:, first : first + 2] * 4).astype(int)
+        assert len({tuple(cell) for cell in cells}) == 16
+    assert sorted(np.floor(u[:, 4] * 16).astype(int)) == list(range(16))
+    # Groups are permuted independently: the pairs' strata are not matched row by row.
+    assert not np.array_equal(np.floor(u[:, 0] * 4), np.floor(u[:, 2] * 4))
+    with pytest.raises(ValueError, match="m²"):
+        render.padded_stratified(key, 12, 2)
+
+
+def test_cli_render_writes_png_hdr_and_error(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "cornell.png"
+    result = subprocess.run(
+        [sys.executable, "-m", "jaxmc", "render", "cornell-box", "--spp", "8", "--size", "8",
+         "8", "--max-depth", "3", "--sampler", "sobol", "--samples-per-pass", "4",
+         "--no-progress", "--out", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert out.stat().st_size > 0
+    hdr = render.read_pfm(tmp_path / "cornell.pfm")
+    error = render.read_pfm(tmp_path / "cornell_standard_error.pfm")
+    assert hdr.shape == error.shape == (8, 8, 3) and np.all(np.isfinite(hdr))
+    assert "M paths/s" in result.stdout and "image mean" in result.stdout

@@ -28,6 +28,7 @@ All are unbiased for the depth-limited integral (the survival probability is pos
 the throughput is, and the weight divides by it).
 """
 
+import time
 from collections.abc import Callable
 
 import jax
@@ -268,6 +269,43 @@ def path_integrand(
     return integrand
 
 
+def padded_stratified(key, num_points: int, dimension: int, *, dtype=None) -> Array:
+    """PBRT's padded stratified design: jittered m × m strata per pair of coordinates.
+
+    Coordinates (0, 1), (2, 3), ... are each a `jaxmc.points.stratified` 2-D design (one point
+    per cell of an m × m grid, `num_points = m²`), an odd last coordinate a 1-D stratified
+    design, and each group's rows are permuted independently so that strata of different
+    groups pair at random. Every row is uniform on [0,1)^dimension (Lebesgue measure).
+    Returns `(num_points, dimension)`.
+    """
+    from .. import points as points_module
+
+    root = round(num_points**0.5)
+    if root * root != num_points:
+        raise ValueError(f"stratified points need num_points = m², got {num_points}.")
+    columns = []
+    for group, first in enumerate(range(0, dimension, 2)):
+        width = min(2, dimension - first)
+        group_key = jax.random.fold_in(key, group)
+        rows = points_module.stratified(
+            jax.random.fold_in(group_key, 0), num_points, width, dtype=dtype
+        )
+        columns.append(jax.random.permutation(jax.random.fold_in(group_key, 1), rows))
+    return jnp.concatenate(columns, axis=1)
+
+
+def _resolve_points(points: Callable | None) -> tuple[Callable, bool]:
+    """(point function, whether passes continue its sequence with `start`)."""
+    from .. import points as points_module
+
+    if points is None:
+        return points_module.independent, True
+    if points is points_module.stratified or points is padded_stratified:
+        # A full-dimensional grid would need m**dimension points: stratify 2-D groups instead.
+        return padded_stratified, False
+    return points, _accepts_start(points)
+
+
 def _accepts_start(points: Callable) -> bool:
     import inspect
 
@@ -292,6 +330,7 @@ def render_path(
     samples_per_pass: int | None = None,
     chunk_pixels: int = 1024,
     progress: bool = False,
+    on_pass: Callable[[int, float], None] | None = None,
 ) -> Estimate:
     """Path-traced image of the scene's camera, as one `Estimate` per pixel.
 
@@ -299,11 +338,13 @@ def render_path(
     integral over the path's primary-sample space [0,1)^path_dimension (Lebesgue measure; see
     `trace_path`). Per pixel, `points(key_pixel, n, path_dimension)` drives the whole path
     (film point first, then the bounces in order, so the best-distributed coordinates of a
-    low-discrepancy set go to the film and the first bounce). The image is rendered in passes
-    of `samples_per_pass` samples per pixel, merged with `jaxmc.combine`; a point set with a
-    `start` argument (`independent`, `sobol`, `halton`) continues its per-pixel sequence from
-    pass to pass, others get a fresh key per pass. Pixels are evaluated `chunk_pixels` at a
-    time (`lax.map`), so about `chunk_pixels * samples_per_pass` paths are alive at once.
+    low-discrepancy set go to the film and the first bounce). `jaxmc.points.stratified` is
+    taken as `padded_stratified` (2-D strata per coordinate pair; `samples_per_pass = m²`).
+    The image is rendered in passes of `samples_per_pass` samples per pixel, merged with
+    `jaxmc.combine`; a point set with a `start` argument (`independent`, `sobol`, `halton`)
+    continues its per-pixel sequence from pass to pass, others get a fresh key per pass.
+    Pixels are evaluated `chunk_pixels` at a time (`lax.map`), so about
+    `chunk_pixels * samples_per_pass` paths are alive at once.
 
     The reported standard error is that of iid samples (the spread of the contributions over
     the square root of their count); for stratified or QMC points it over-states the error.
@@ -322,12 +363,13 @@ def render_path(
         samples_per_pass: samples per pixel per compiled pass (default: all, at most 64).
         chunk_pixels: pixels per `lax.map` step.
         progress: show a tqdm bar over passes.
+        on_pass: called as `on_pass(index, seconds)` after each pass, with its wall time
+            (`block_until_ready`; the first includes compilation).
 
     Returns:
         `Estimate` with `mean`, `standard_deviation` `(height, width, 3)` and `count`,
         `num_samples`, `num_invalid` `(height, width, 1)`.
     """
-    from .. import points as points_module
     from ..estimators import combine
 
     if scene.camera is None:
@@ -348,9 +390,8 @@ def render_path(
         )
     if not isinstance(chunk_pixels, int) or chunk_pixels < 1:
         raise ValueError(f"chunk_pixels must be a positive int, got {chunk_pixels!r}.")
-    points = points_module.independent if points is None else points
+    points, continues = _resolve_points(points)
     passes = samples_per_pixel // samples_per_pass
-    continues = _accepts_start(points)
     dtype = scene.camera.to_world.dtype
     options = (
         integrator, max_depth, rr, rr_depth, float(threshold), branching, points,
@@ -367,7 +408,11 @@ def render_path(
             pass_key, start = key, index * samples_per_pass
         else:
             pass_key, start = jax.random.fold_in(key, index), 0
+        began = time.perf_counter()
         estimate = _render_pass(scene, pass_key, jnp.asarray(start, jnp.uint32), *options)
+        if on_pass is not None:
+            jax.block_until_ready(estimate)
+            on_pass(index, time.perf_counter() - began)
         total = estimate if total is None else combine(total, estimate)
     return total
 
@@ -389,7 +434,7 @@ def _render_pass_impl(
     )  # fmt: skip
     pixels = pixel_coordinates(camera)
     indices = jnp.arange(pixels.shape[0], dtype=jnp.uint32)
-    continues = _accepts_start(points)
+    continues = _resolve_points(points)[1]
 
     def pixel_estimate(inputs):
         pixel, index = inputs
