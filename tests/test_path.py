@@ -269,3 +269,19 @@ def test_cli_render_writes_png_hdr_and_error(tmp_path):
     error = render.read_pfm(tmp_path / "cornell_standard_error.pfm")
     assert hdr.shape == error.shape == (8, 8, 3) and np.all(np.isfinite(hdr))
     assert "M paths/s" in result.stdout and "image mean" in result.stdout
+
+
+def test_cornell_path_example_smoke(tmp_path):
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parent.parent
+    result = subprocess.run(
+        [sys.executable, str(root / "examples" / "cornell_path.py"), "--fast", "--out",
+         str(tmp_path)],
+        capture_output=True, text=True, timeout=600, cwd=root,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    for name in ("cornell_path.png", "cornell_path_convergence.png", "cornell_path_sobol.pfm"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert result.stdout.count("\n") >= 5 and "sobol" in result.stdout
