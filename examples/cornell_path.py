@@ -42,7 +42,9 @@ def main() -> None:
     parser.add_argument("--out", default="docs/figures", help="folder for the figures")
     arguments = parser.parse_args()
     size, spp = (32, 16) if arguments.fast else (arguments.size, arguments.spp)
-    budgets = (4, 16) if arguments.fast else (4, 16, 64, 256)
+    budgets = (4, 8) if arguments.fast else (4, 16, 64, 256)
+    # In the fast run the main render shares the 32 x 32, 4-spp-pass program of the study.
+    per_pass = 4 if arguments.fast else min(spp, 16)
     out = Path(arguments.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -50,13 +52,13 @@ def main() -> None:
     passes = []
     start = time.perf_counter()
     image = render.render_path(
-        scene, spp, key=jax.random.key(0), points=points.sobol, samples_per_pass=min(spp, 16),
+        scene, spp, key=jax.random.key(0), points=points.sobol, samples_per_pass=per_pass,
         on_pass=lambda index, seconds: passes.append(seconds),
     )  # fmt: skip
     mean = np.asarray(jax.block_until_ready(image.mean), np.float64)
     seconds = time.perf_counter() - start
     error = np.asarray(image.standard_error, np.float64)
-    rate = size * size * min(spp, 16) * max(len(passes) - 1, 1) / max(sum(passes[1:]), 1e-9)
+    rate = size * size * per_pass * max(len(passes) - 1, 1) / max(sum(passes[1:]), 1e-9)
     print(
         f"Cornell box {size}x{size}, {spp} spp, Sobol'-Owen: {seconds:.2f} s "
         f"(first pass {passes[0]:.2f} s with compilation; {rate / 1e6:.3f} M paths/s after it), "

@@ -205,7 +205,9 @@ def _furnace_distribution(branching, threshold, num_paths, key, max_depth=4):
 
         return jax.vmap(one)(u)
 
-    u = points.independent(key, num_paths, dimension + 2)
+    # Threefry uniforms: the tree's program compiles several times faster with them than
+    # with `points.independent`, whose hash XLA duplicates into every reader.
+    u = jax.random.uniform(key, (num_paths, dimension + 2))
     values = np.asarray(_fast_jit(run)(scene, u), np.float64)
     albedo = np.asarray(ALBEDO)
     return values, EMISSION * (1.0 - albedo**max_depth) / (1.0 - albedo)
@@ -233,8 +235,9 @@ def test_distribution_options():
         render.render_path(scene, 4, key=jax.random.key(0), integrator="distribution", branching=0)
     # Two levels of 5 uniforms (3 light + 2 BRDF) plus 2 x 2 secondary BRDF uniforms on level 1.
     assert render.distribution_dimension(scene, max_depth=3, branching=2) == 5 + 4 + 2 * 5
+    # Through render_path (a small tree: its compilation is the cost).
     image = render.render_path(
-        scene, 4, key=jax.random.key(0), integrator="distribution", max_depth=3, branching=2
+        scene, 4, key=jax.random.key(0), integrator="distribution", max_depth=3, branching=1
     )
     assert np.all(np.isfinite(np.asarray(image.mean))) and image.mean.shape == (4, 4, 3)
 

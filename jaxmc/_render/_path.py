@@ -294,11 +294,22 @@ def padded_stratified(key, num_points: int, dimension: int, *, dtype=None) -> Ar
     return jnp.concatenate(columns, axis=1)
 
 
-def _resolve_points(points: Callable | None) -> tuple[Callable, bool]:
+def threefry_uniform(key, num_points: int, dimension: int, *, dtype=None) -> Array:
+    """Independent uniforms `(num_points, dimension)` on [0,1)^dimension from
+    `jax.random.uniform` (threefry): the distribution integrator's default points."""
+    return jax.random.uniform(key, (num_points, dimension), dtype=dtype)
+
+
+def _resolve_points(points: Callable | None, integrator: str) -> tuple[Callable, bool]:
     """(point function, whether passes continue its sequence with `start`)."""
     from .. import points as points_module
 
     if points is None:
+        if integrator == "distribution":
+            # The tree reads its uniforms in many places outside any loop, and XLA fuses the
+            # cheap hash of `points.independent` into each reader, recomputing it: that made a
+            # depth-3 tree compile in 53 s instead of 11 s. Threefry is not duplicated.
+            return threefry_uniform, False
         return points_module.independent, True
     if points is points_module.stratified or points is padded_stratified:
         # A full-dimensional grid would need m**dimension points: stratify 2-D groups instead.
@@ -359,7 +370,8 @@ def render_path(
         branching, threshold: the distribution integrator's secondary rays per vertex and
             termination threshold (see `trace_distribution`).
         points: point-set function `(key, num_points, dimension, ...)`; default
-            `jaxmc.points.independent`.
+            `jaxmc.points.independent` (`threefry_uniform` for `"distribution"`, whose program
+            compiles 5x faster with it).
         samples_per_pass: samples per pixel per compiled pass (default: all, at most 64).
         chunk_pixels: pixels per `lax.map` step.
         progress: show a tqdm bar over passes.
@@ -390,7 +402,7 @@ def render_path(
         )
     if not isinstance(chunk_pixels, int) or chunk_pixels < 1:
         raise ValueError(f"chunk_pixels must be a positive int, got {chunk_pixels!r}.")
-    points, continues = _resolve_points(points)
+    points, continues = _resolve_points(points, integrator)
     passes = samples_per_pixel // samples_per_pass
     dtype = scene.camera.to_world.dtype
     options = (
@@ -434,7 +446,7 @@ def _render_pass_impl(
     )  # fmt: skip
     pixels = pixel_coordinates(camera)
     indices = jnp.arange(pixels.shape[0], dtype=jnp.uint32)
-    continues = _resolve_points(points)[1]
+    continues = _resolve_points(points, integrator)[1]
 
     def pixel_estimate(inputs):
         pixel, index = inputs
