@@ -16,8 +16,9 @@ Integrators:
   path hits a light (weight 1), no light sampling.
 
 Russian roulette (`rr`, from vertex `rr_depth` on; survival uses the bounce's last uniform):
-- `"mitsuba"`: survive with q = min(max_c throughput_c, 0.95), throughput /= q (Mitsuba 3;
-  default `rr_depth = 5`).
+- `"mitsuba"`: survive with q = min(max_c throughput_c, 0.95), throughput /= q (Mitsuba 3's
+  C++ `path`, which counts the vertex before the test, so roulette starts at vertex
+  `rr_depth`; default `rr_depth = 5`).
 - `"pbrt"`: when max_c throughput_c < 1, terminate with probability 1 - max_c throughput_c,
   else throughput /= max_c throughput_c (PBRT-v4's rule; default `rr_depth = 2`, PBRT's
   `depth > 1`).
