@@ -1,6 +1,7 @@
 """The path tracer: furnace unbiasedness per integrator and roulette rule, Mitsuba's Cornell box
 image mean, options, point sets, and gradients."""
 
+import functools
 import json
 import pathlib
 
@@ -19,12 +20,19 @@ MAX_DEPTH = 6
 
 
 def _fast_jit(function):
-    """jit at XLA optimization level 0: these programs run in well under a second, so the
-    seconds full optimization spends compiling them would be the tests' main cost."""
+    """jit at XLA optimization level 0, one compilation per argument signature: these programs
+    run in well under a second, so the seconds full optimization spends compiling them would be
+    the tests' main cost."""
+    compiled = {}
 
     def run(*args):
-        lowered = jax.jit(function).lower(*args)
-        return lowered.compile(compiler_options={"xla_backend_optimization_level": 0})(*args)
+        leaves, structure = jax.tree.flatten(args)
+        signature = (structure, tuple((leaf.shape, leaf.dtype) for leaf in leaves))
+        if signature not in compiled:
+            lowered = jax.jit(function).lower(*args)
+            options = {"xla_backend_optimization_level": 0}
+            compiled[signature] = lowered.compile(compiler_options=options)
+        return compiled[signature](*args)
 
     return run
 
@@ -191,11 +199,11 @@ def test_gradients_match_central_differences(key):
         np.testing.assert_allclose(gradient[axis], central, rtol=2e-2)
 
 
-def _furnace_distribution(branching, threshold, num_paths, key, max_depth=4):
-    scene = render.furnace_sphere(ALBEDO, EMISSION, subdivisions=1)
-    dimension = render.distribution_dimension(scene, max_depth=max_depth, branching=branching)
+@functools.cache
+def _furnace_tree(branching, max_depth):
+    """The compiled furnace tree for one branching factor and depth (threshold is traced)."""
 
-    def run(scene, u):
+    def run(scene, u, threshold):
         def one(row):
             direction = warp.square_to_uniform_sphere(row[:2])
             return render.trace_distribution(
@@ -205,10 +213,17 @@ def _furnace_distribution(branching, threshold, num_paths, key, max_depth=4):
 
         return jax.vmap(one)(u)
 
+    return _fast_jit(run)
+
+
+def _furnace_distribution(branching, threshold, num_paths, key, max_depth=4):
+    scene = render.furnace_sphere(ALBEDO, EMISSION, subdivisions=1)
+    dimension = render.distribution_dimension(scene, max_depth=max_depth, branching=branching)
     # Threefry uniforms: the tree's program compiles several times faster with them than
     # with `points.independent`, whose hash XLA duplicates into every reader.
     u = jax.random.uniform(key, (num_paths, dimension + 2))
-    values = np.asarray(_fast_jit(run)(scene, u), np.float64)
+    values = _furnace_tree(branching, max_depth)(scene, u, jnp.asarray(threshold, jnp.float32))
+    values = np.asarray(values, np.float64)
     albedo = np.asarray(ALBEDO)
     return values, EMISSION * (1.0 - albedo**max_depth) / (1.0 - albedo)
 

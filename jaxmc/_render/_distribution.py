@@ -35,12 +35,14 @@ def _strategy(scene: Scene) -> str:
     return "mis" if lights else "brdf"
 
 
-def check_distribution_options(max_depth: int, branching: int, threshold: float) -> None:
+def check_distribution_options(max_depth: int, branching: int, threshold) -> None:
     """Raises ValueError for a bad depth, branching factor or threshold."""
     if not isinstance(max_depth, int) or isinstance(max_depth, bool) or max_depth < 1:
         raise ValueError(f"max_depth must be an int >= 1 (path vertices), got {max_depth!r}.")
     if not isinstance(branching, int) or isinstance(branching, bool) or branching < 1:
         raise ValueError(f"branching must be an int >= 1, got {branching!r}.")
+    if isinstance(threshold, jax.Array) and threshold.shape == ():
+        return  # traced or concrete array: the caller vouches for threshold >= 0
     if not (isinstance(threshold, (int, float)) and threshold >= 0.0):
         raise ValueError(f"threshold must be a number >= 0, got {threshold!r}.")
 
@@ -69,7 +71,7 @@ def trace_distribution(
     *,
     max_depth: int = 4,
     branching: int = 4,
-    threshold: float = 0.0,
+    threshold: float | Float[ArrayLike, ""] = 0.0,
 ) -> Float[Array, "3"]:
     """Radiance `(3,)` arriving at `origin` from `direction`, by distribution ray tracing.
 
@@ -82,7 +84,8 @@ def trace_distribution(
         u: uniforms in [0, 1), shape `(distribution_dimension(scene, max_depth=...,
             branching=...),)`.
         max_depth: path vertices (static); branching: secondary rays per vertex (static);
-        threshold: throughput below which a branch stops (static; biased when > 0).
+        threshold: throughput below which a ray is not traced (biased when > 0); a Python
+            number, or a scalar array (e.g. traced, so one program serves several thresholds).
     """
     check_distribution_options(max_depth, branching, threshold)
     origin = jnp.asarray(origin)
@@ -136,8 +139,8 @@ def trace_distribution(
         )
         throughput = (throughput[:, None, :] * weights / branching).reshape(-1, 3)
         alive = (alive[:, None] & sampled & next_hits.valid).reshape(-1)
-        if threshold > 0.0:
-            alive = alive & (jnp.max(throughput, axis=-1) >= threshold)
+        if isinstance(threshold, jax.Array) or threshold > 0.0:
+            alive = alive & (jnp.max(throughput, axis=-1) >= jnp.asarray(threshold, dtype))
         hits = jax.tree.map(lambda leaf: leaf.reshape((-1,) + leaf.shape[2:]), next_hits)
         directions = wis.reshape(-1, 3)
     return radiance
