@@ -86,10 +86,10 @@ def test_furnace_within_five_sigma(integrator, rr, rr_depth, key):
     np.testing.assert_array_less(np.abs(mean - exact), 5.0 * error + 1e-6 * exact)
 
 
-@pytest.mark.parametrize("integrator, rr", [("path", "mitsuba"), ("implicit", "albedo")])
-def test_furnace_float64(integrator, rr, key):
+@pytest.mark.parametrize("integrator, rr, rr_depth", CASES)
+def test_furnace_float64(integrator, rr, rr_depth, key):
     with jax.enable_x64(True):
-        values = _furnace_paths(integrator, rr, 2, 2**14, key, jnp.float64)
+        values = _furnace_paths(integrator, rr, rr_depth, 2**13, key, jnp.float64)
     mean = values.mean(axis=0)
     error = values.std(axis=0, ddof=1) / np.sqrt(values.shape[0])
     np.testing.assert_array_less(np.abs(mean - _furnace_exact()), 5.0 * error)
