@@ -9,7 +9,8 @@ right. In jaxmc this made `render_direct` at 4096 samples per pixel intersect th
 primitives: Cornell box silhouette pixels came out 10 % dark (per-pixel z of -10 against 1024
 spp). The bug is silent, depends on array sizes, and could strike any batched computation, so
 the library does not paper over one pattern: at import, `jaxmc` appends
-`--xla_cpu_experimental_ynn_fusion_type=` (no YNN fusions) to `XLA_FLAGS`. XLA reads the
+`--xla_cpu_experimental_ynn_fusion_type=` (no YNN fusions) and
+`--xla_cpu_use_fusion_emitters=false` (see `EMITTER_FLAG`) to `XLA_FLAGS`. XLA reads the
 variable when JAX starts its backend, i.e. at the first computation, so this works whenever
 `jaxmc` is imported before anything has run. Without YNN fusions XLA emits its own loops, which
 on the development machine are also 1.4–1.7x faster for jaxmc's integrand-plus-reduction
@@ -34,6 +35,12 @@ import warnings
 FLAG = "--xla_cpu_experimental_ynn_fusion_type="
 _OPTION = "xla_cpu_experimental_ynn_fusion_type"
 _FIRST_JAXLIB_WITH_OPTION = (0, 8, 1)
+# Without YNN fusions XLA:CPU emits its own loops through its MLIR "fusion emitters", which take
+# tens of seconds on the deep integer-hash expressions of `points.independent` (24 s instead of
+# 0.2 s for `vmap(splitting(F, 2.5))` on 1024 points; the roulette/splitting stability tests went
+# from 2 s to 28 s). XLA's classic emitters compile them at once, so they are chosen too.
+EMITTER_FLAG = "--xla_cpu_use_fusion_emitters=false"
+_EMITTER_OPTION = "xla_cpu_use_fusion_emitters"
 
 
 def _jaxlib_version() -> tuple[int, ...] | None:
@@ -104,5 +111,6 @@ def configure() -> str:
                 stacklevel=3,
             )
         return "too late"
-    os.environ["XLA_FLAGS"] = (flags + " " + FLAG).strip()
+    added = [FLAG] + ([EMITTER_FLAG] if _EMITTER_OPTION not in flags else [])
+    os.environ["XLA_FLAGS"] = " ".join([flags, *added]).strip()
     return "set"

@@ -270,8 +270,9 @@ def _render(
         pixel_key = jax.random.fold_in(key, index)
         film = group(pixel_key, 0)
         # Threefry rather than `points.independent`: XLA fuses the cheap hash into each of its
-        # many consumers (intersection, sampling, MIS), recomputing it there; that made the
-        # BRDF-sampling program compile in 23 s instead of 3 s and run 35 % slower.
+        # many consumers (intersection, sampling, MIS), and with XLA's MLIR fusion emitters
+        # (now off, jaxmc/_xla.py) the BRDF-sampling program compiled in 23 s instead of 3 s;
+        # threefry also ran 35 % faster here.
         rest = jax.random.uniform(
             jax.random.fold_in(pixel_key, 1 << 20), (spp, dimension), dtype=dtype
         )

@@ -307,9 +307,10 @@ def _resolve_points(points: Callable | None, integrator: str) -> tuple[Callable,
 
     if points is None:
         if integrator == "distribution":
-            # The tree reads its uniforms in many places outside any loop, and XLA fuses the
-            # cheap hash of `points.independent` into each reader, recomputing it: that made a
-            # depth-3 tree compile in 53 s instead of 11 s. Threefry is not duplicated.
+            # The tree reads its uniforms in many places outside any loop; XLA fuses the cheap
+            # hash of `points.independent` into each reader, and with XLA's MLIR fusion emitters
+            # a depth-3 tree compiled in 53 s instead of 11 s. jaxmc now turns those emitters
+            # off (jaxmc/_xla.py: 12 s), and threefry (15 s) stays the default as a safeguard.
             return threefry_uniform, False
         return points_module.independent, True
     if points is points_module.stratified or points is padded_stratified:
