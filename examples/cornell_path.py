@@ -86,7 +86,9 @@ def main() -> None:
     results = {}
     print(f"\nper-pixel RMSE against Mitsuba's {reference_info['spp']}-spp reference at 32x32")
     print(f"{'points':12s}" + "".join(f"{b:>10d} spp" for b in budgets) + "   seconds")
-    for name, point_set in SAMPLERS.items():
+    # The fast (smoke) run keeps one point set: its programs are most of its time.
+    samplers = {"sobol": points.sobol} if arguments.fast else SAMPLERS
+    for name, point_set in samplers.items():
         rows = []
         # Compile the 4-spp pass (every budget reuses it) and `combine` (two passes), so the
         # times below are run times.
@@ -113,7 +115,7 @@ def main() -> None:
         axes[0].loglog(budget, error_values, "o-", label=name)
         axes[1].loglog(times, error_values, "o-", label=name)
     guide = np.asarray(budgets, float)
-    first = results["independent"][0][1]
+    first = next(iter(results.values()))[0][1]
     axes[0].loglog(guide, first * np.sqrt(guide[0] / guide), "k:", label="N^-1/2")
     axes[0].set_xlabel("samples per pixel")
     axes[1].set_xlabel("seconds (after compilation)")
