@@ -27,6 +27,7 @@ _SUBMODULES = (
     "testing",
     "report",
     "render",
+    "learn",
 )
 _NAMES = {
     "integrate": ("._integrate", "integrate"),

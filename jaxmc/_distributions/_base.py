@@ -42,6 +42,17 @@ class AbstractDistribution(eqx.Module):
     def pdf(self, x: Array) -> Float[Array, ""]:
         """Density of `x` with respect to `measure`; 0 outside the support. Shape `()`."""
 
+    def log_pdf(self, x: Array) -> Float[Array, ""]:
+        """Natural log of `pdf(x)`; `-inf` outside the support (gradients stay finite there).
+
+        Parametric families of `jaxmc.learn` override it with a log-space computation that
+        neither underflows nor overflows in float32.
+        """
+        density = self.pdf(x)
+        positive = density > 0
+        safe = jnp.where(positive, density, jnp.ones_like(density))
+        return jnp.where(positive, jnp.log(safe), jnp.full_like(density, -jnp.inf))
+
     def sample_and_pdf(self, u: Float[Array, " dimension"]) -> tuple[Array, Float[Array, ""]]:
         """One sample from uniforms `u` (shape `(dimension,)`) and its density `pdf(sample)`."""
         x = self.sample(u)

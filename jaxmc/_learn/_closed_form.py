@@ -1,0 +1,137 @@
+"""Closed-form refits: VEGAS-style rebinning of `PiecewiseGrid`, weighted EM for mixtures.
+
+Both take the survey `(x, f_values, sampling_pdf)` of the losses and return a new family of
+the same type (same static structure, so they run inside `lax.scan`). They are the baselines
+the gradient fits are measured against, and a good pre-training before BFGS.
+"""
+
+import math
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array
+
+from ._families import (
+    PiecewiseGrid,
+    TruncatedNormalMixture,
+    VonMisesFisherMixture,
+    _logit,
+    _unbounded,
+)
+from ._losses import _safe_log
+
+
+def _survey_weights(f_values: Array, sampling_pdf: Array) -> Array:
+    f_values = jnp.abs(f_values)
+    positive = (f_values > 0) & (sampling_pdf > 0)
+    return jnp.where(positive, f_values / jnp.where(positive, sampling_pdf, 1), 0)
+
+
+def rebin(
+    grid: PiecewiseGrid,
+    x: Array,
+    f_values: Array,
+    sampling_pdf: Array,
+    *,
+    damping: float = 0.5,
+    floor: float = 1e-3,
+) -> PiecewiseGrid:
+    """One VEGAS-style update of the bin masses of a separable grid (fixed, equal edges).
+
+    For a separable q = prod_j q_j, the variance-optimal axis-j histogram given the other axes
+    has bin masses m_ji proportional to sqrt(A_ji), A_ji = integral over bin i of
+    f^2 / prod_{k != j} q_k, estimated from the survey as mean(1[x_j in bin i] f^2 q_j / (p q)).
+    The update moves the log masses a fraction `damping` of the way there (VEGAS's alpha
+    damping, in log space) and floors every mass at `floor` times the mean mass, so a bin the
+    survey missed keeps some probability. Shapes: x `(n, d)`, f_values and sampling_pdf `(n,)`.
+    """
+    if not 0 < damping <= 1:
+        raise ValueError(f"rebin: damping must lie in (0, 1], got {damping}.")
+    bins = grid.bins
+    log_q = jax.vmap(grid.log_pdf)(x)
+    index = jax.vmap(grid._bin)(x)  # (n, d)
+    log_masses = jax.nn.log_softmax(grid.logits, axis=-1)
+    log_qj = jnp.take_along_axis(log_masses.T, index, axis=0) + math.log(bins)  # (n, d)
+    f_abs = jnp.abs(f_values)
+    nonzero = (f_abs > 0) & jnp.isfinite(log_q)
+    log_term = (
+        2 * _safe_log(f_abs)[:, None] + log_qj - log_q[:, None] - _safe_log(sampling_pdf)[:, None]
+    )
+    term = jnp.where(nonzero[:, None], jnp.exp(jnp.where(nonzero[:, None], log_term, 0)), 0)
+    one_hot = jax.nn.one_hot(index, bins, dtype=term.dtype)  # (n, d, bins)
+    accumulated = jnp.einsum("nd,ndb->db", term, one_hot) / x.shape[0]
+    target = jnp.sqrt(accumulated)
+    total = jnp.sum(target, axis=-1, keepdims=True)
+    target = jnp.where(total > 0, target / jnp.where(total > 0, total, 1), 1.0 / bins)
+    target = jnp.maximum(target, floor / bins)
+    target = target / jnp.sum(target, axis=-1, keepdims=True)
+    new_logits = (1 - damping) * log_masses + damping * jnp.log(target)
+    return PiecewiseGrid(new_logits)
+
+
+def _responsibilities(mixture, x: Array) -> Array:
+    log_joint = jax.nn.log_softmax(mixture.logits) + jax.vmap(mixture.component_log_pdf)(x)
+    return jax.nn.softmax(log_joint, axis=-1)  # (n, K)
+
+
+def em_step(mixture, x: Array, f_values: Array, sampling_pdf: Array, *, floor: float = 1e-3):
+    """One weighted EM step for a `TruncatedNormalMixture` or `VonMisesFisherMixture`.
+
+    Maximises the weighted log-likelihood sum w log q (w = |f|/p, the forward-KL fit) in
+    closed form given the responsibilities. For truncated normals the M step uses the
+    untruncated moment formulas (exact when the scales are small against the distance to the
+    faces, a good pre-training otherwise); for vMF lobes kappa comes from Banerjee et al.'s
+    approximation r (3 - r^2) / (1 - r^2). A component that receives no weight keeps its
+    location and shape; weights are floored at `floor / K`. Shapes: x `(n, d)` or `(n, 3)`.
+    """
+    weight = _survey_weights(f_values, sampling_pdf)
+    resp = _responsibilities(mixture, x) * weight[:, None]  # (n, K)
+    mass = jnp.sum(resp, axis=0)  # (K,)
+    has_mass = mass > jnp.finfo(mass.dtype).tiny * 1e6
+    safe_mass = jnp.where(has_mass, mass, 1)
+    k = mass.shape[0]
+    weights = mass / jnp.sum(mass)
+    weights = jnp.maximum(jnp.where(jnp.isfinite(weights), weights, 1.0 / k), floor / k)
+    logits = jnp.log(weights / jnp.sum(weights))
+    if isinstance(mixture, TruncatedNormalMixture):
+        mean = resp.T @ x / safe_mass[:, None]
+        second = resp.T @ (x * x) / safe_mass[:, None]
+        var = jnp.maximum(second - mean**2, 0)
+        tiny = jnp.finfo(x.dtype).eps
+        raw_loc = jnp.where(
+            has_mass[:, None], _logit(jnp.clip(mean, tiny, 1 - tiny)), mixture.raw_loc
+        )
+        raw_scale = jnp.where(
+            has_mass[:, None],
+            _unbounded(jnp.sqrt(var), mixture.min_scale, mixture.max_scale),
+            mixture.raw_scale,
+        )
+        return TruncatedNormalMixture(
+            logits, raw_loc, raw_scale, mixture.min_scale, mixture.max_scale
+        )
+    if isinstance(mixture, VonMisesFisherMixture):
+        resultant = resp.T @ x  # (K, 3)
+        length = jnp.linalg.norm(resultant, axis=-1)
+        r = jnp.clip(length / safe_mass, 1e-6, 1 - 1e-6)
+        kappa = r * (3 - r**2) / (1 - r**2)
+        kappa = jnp.clip(kappa, mixture.min_kappa, mixture.max_kappa)
+        low, high = math.log(mixture.min_kappa), math.log(mixture.max_kappa)
+        good = has_mass & (length > 0)
+        raw_mean = jnp.where(
+            good[:, None], resultant / jnp.where(good, length, 1)[:, None], mixture.raw_mean
+        )
+        raw_kappa = jnp.where(good, _unbounded(jnp.log(kappa), low, high), mixture.raw_kappa)
+        return VonMisesFisherMixture(
+            logits, raw_mean, raw_kappa, mixture.min_kappa, mixture.max_kappa
+        )
+    raise ValueError(
+        f"em_step supports TruncatedNormalMixture and VonMisesFisherMixture, got "
+        f"{type(mixture).__name__}."
+    )
+
+
+def closed_form_update(family, x, f_values, sampling_pdf):
+    """The closed-form refit of `family` (rebin for grids, EM for mixtures), or ValueError."""
+    if isinstance(family, PiecewiseGrid):
+        return rebin(family, x, f_values, sampling_pdf)
+    return em_step(family, x, f_values, sampling_pdf)

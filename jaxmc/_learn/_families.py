@@ -1,0 +1,612 @@
+"""Parametric importance families for `jaxmc.learn`: unconstrained fields, exact sample and pdf.
+
+Every family is an `AbstractDistribution` whose array fields are *unconstrained* raw
+parameters (logits, logit locations, squashed scales), so any value an optimiser proposes is a
+valid distribution and `jax.grad` / `optimistix.minimise` act on the module itself. Densities
+are computed in log space (`log_pdf`) so that neither a float32 normaliser nor a product over
+many dimensions underflows; `pdf` is `exp(log_pdf)`.
+"""
+
+import math
+from typing import ClassVar, final
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax.scipy.special import ndtr, ndtri
+from jaxtyping import Array, Float
+
+from .. import warp
+from .._distributions._base import (
+    AbstractDistribution,
+    ArrayOrSequence,
+    as_float_array,
+    check_uniforms,
+    is_concrete,
+)
+from .._distributions._shapes import UniformBox, UniformSphere
+from .._distributions._weights import sample_reuse_from_weights
+
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def _one_below(dtype) -> Array:
+    return jnp.asarray(1.0, dtype) - jnp.finfo(dtype).epsneg
+
+
+def _inside_unit_cube(x: Array) -> Array:
+    return jnp.all((x >= 0) & (x < 1))
+
+
+def _log_where(condition: Array, value: Array) -> Array:
+    return jnp.where(condition, value, jnp.full_like(value, -jnp.inf))
+
+
+def _logit(p: Array) -> Array:
+    return jnp.log(p) - jnp.log1p(-p)
+
+
+def _bounded(raw: Array, low: float, high: float) -> Array:
+    """Maps an unconstrained value into (low, high) with a sigmoid."""
+    return low + (high - low) * jax.nn.sigmoid(raw)
+
+
+def _unbounded(value: Array, low: float, high: float) -> Array:
+    """Inverse of `_bounded`, clipped so that the boundary maps to a finite raw value."""
+    fraction = (value - low) / (high - low)
+    tiny = jnp.finfo(jnp.asarray(value).dtype).eps
+    return _logit(jnp.clip(fraction, tiny, 1 - tiny))
+
+
+def _check_scales(min_scale: float, max_scale: float, name: str) -> None:
+    if not (0 < min_scale < max_scale):
+        raise ValueError(f"{name}: need 0 < min_scale < max_scale, got {min_scale}, {max_scale}.")
+
+
+# --------------------------------------------------------------------------------------------
+# Separable piecewise-constant grid (VEGAS-like).
+
+
+@final
+class PiecewiseGrid(AbstractDistribution):
+    """Separable piecewise-constant density on [0, 1)^d: a histogram of equal bins per axis.
+
+    `q(x) = prod_j bins * m_j[floor(bins * x_j)]` with bin masses `m_j = softmax(logits[j])`
+    (Lebesgue measure). The bins are fixed and equal; their masses are learned (by gradient,
+    or in closed form with `jaxmc.learn.rebin`, VEGAS's update for fixed edges). `sample` is
+    the exact inverse CDF of each axis, `u[j]` drives axis `j`, so the warp is monotone and
+    continuous and keeps a QMC point set's structure; `cdf` is its inverse.
+
+    Args:
+        logits: unconstrained bin logits, shape `(d, bins)`.
+    """
+
+    logits: Float[Array, "d bins"]
+    measure: ClassVar[str] = "lebesgue"
+
+    def __init__(self, logits: ArrayOrSequence):
+        logits = as_float_array(logits, "PiecewiseGrid")
+        if logits.ndim != 2 or logits.shape[0] < 1 or logits.shape[1] < 1:
+            raise ValueError(
+                f"PiecewiseGrid: logits must have shape (d, bins), got {logits.shape}."
+            )
+        self.logits = logits
+
+    @classmethod
+    def uniform(cls, dimension: int, bins: int = 50, dtype=None) -> "PiecewiseGrid":
+        """The uniform density on [0, 1)^`dimension` with `bins` bins per axis."""
+        return cls(jnp.zeros((dimension, bins), dtype or jnp.zeros(()).dtype))
+
+    @property
+    def dimension(self) -> int:
+        """Uniforms per sample: d (static)."""
+        return self.logits.shape[0]
+
+    @property
+    def bins(self) -> int:
+        """Bins per axis (static)."""
+        return self.logits.shape[1]
+
+    @property
+    def masses(self) -> Float[Array, "d bins"]:
+        """Probability of each bin, per axis; rows sum to 1."""
+        return jax.nn.softmax(self.logits, axis=-1)
+
+    def sample(self, u: Float[Array, " d"]) -> Float[Array, " d"]:
+        """A point `(d,)` in [0, 1)^d by inverting each axis's piecewise-linear CDF."""
+        check_uniforms(u, self.dimension, "PiecewiseGrid")
+        index, within = jax.vmap(sample_reuse_from_weights)(self.masses, u)
+        x = (index.astype(u.dtype) + within) / self.bins
+        return jnp.minimum(x, _one_below(u.dtype))
+
+    def _bin(self, x: Array) -> Array:
+        return jnp.clip(jnp.floor(x * self.bins).astype(jnp.int32), 0, self.bins - 1)
+
+    def log_pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
+        """log q(x) (Lebesgue); `-inf` outside [0, 1)^d."""
+        log_masses = jax.nn.log_softmax(self.logits, axis=-1)
+        chosen = jnp.take_along_axis(log_masses, self._bin(x)[:, None], axis=-1)[:, 0]
+        value = jnp.sum(chosen) + self.dimension * jnp.log(jnp.asarray(self.bins, x.dtype))
+        return _log_where(_inside_unit_cube(x), value)
+
+    def pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
+        """q(x) per unit volume; 0 outside [0, 1)^d."""
+        return jnp.exp(self.log_pdf(x))
+
+    def cdf(self, x: Float[Array, " d"]) -> Float[Array, " d"]:
+        """The marginal CDF of each axis at `x_j`, shape `(d,)`: the uniforms that give `x`."""
+        masses = self.masses
+        index = self._bin(x)
+        below = jnp.cumsum(masses, axis=-1) - masses
+        row = jnp.arange(self.dimension)
+        within = jnp.clip(x * self.bins - index.astype(x.dtype), 0, 1)
+        return jnp.clip(below[row, index] + within * masses[row, index], 0, 1)
+
+    def inverse(self, x: Float[Array, " d"]) -> Float[Array, " d"]:
+        """Same as `cdf`: the uniforms `(d,)` that `sample` maps to `x`."""
+        return self.cdf(x)
+
+
+# --------------------------------------------------------------------------------------------
+# Mixtures on the unit cube.
+
+
+def _truncated_normal_log_normaliser(a: Array, b: Array) -> Array:
+    # a < 0 < b always (the location lies inside [0, 1]), so Z = (1/2 - Phi(a)) + (1/2 - Phi(-b))
+    # is a sum of two terms in [0, 1/2] with no cancellation; log of it stays finite in float32.
+    return jnp.log((0.5 - ndtr(a)) + (0.5 - ndtr(-b)))
+
+
+def _truncated_normal_quantile(u: Array, a: Array, b: Array) -> Array:
+    """Quantile of the standard normal truncated to [a, b] (a < 0 < b), both tails accurate."""
+    z_mass = (0.5 - ndtr(a)) + (0.5 - ndtr(-b))
+    lower = ndtr(a) + u * z_mass
+    upper = ndtr(-b) + (1 - u) * z_mass
+    # Invert on the side of the median where the probability is small (no 1 - p cancellation).
+    lower_safe = jnp.where(lower < 0.5, lower, jnp.full_like(lower, 0.25))
+    upper_safe = jnp.where(lower < 0.5, jnp.full_like(upper, 0.25), upper)
+    z = jnp.where(lower < 0.5, ndtri(lower_safe), -ndtri(upper_safe))
+    return jnp.clip(z, a, b)
+
+
+@final
+class TruncatedNormalMixture(AbstractDistribution):
+    """Mixture of diagonal normals truncated to [0, 1)^d (Lebesgue measure).
+
+    Component k has weight `softmax(logits)[k]`, location `sigmoid(raw_loc[k])` (always inside
+    the cube) and per-axis scale `min_scale + (max_scale - min_scale) * sigmoid(raw_scale[k])`.
+    Each axis is normalised by its truncated mass Z = Phi(b) - Phi(a), computed without
+    cancellation; the density is `logsumexp` over components of log weight plus the per-axis
+    log densities, so it is finite in float32 for any scale and dimension.
+
+    Sampling: `u[0]` picks the component and, remapped to [0, 1), is reused for axis 0 of the
+    chosen component; `u[j]` drives axis j by the exact truncated-normal quantile. `dimension`
+    is d.
+
+    Args:
+        logits: component logits, shape `(K,)`.
+        raw_loc: unconstrained locations, shape `(K, d)`.
+        raw_scale: unconstrained scales, shape `(K, d)`.
+        min_scale, max_scale: static scale bounds (defaults 1e-3 and 1).
+    """
+
+    logits: Float[Array, " K"]
+    raw_loc: Float[Array, "K d"]
+    raw_scale: Float[Array, "K d"]
+    min_scale: float = eqx.field(static=True)
+    max_scale: float = eqx.field(static=True)
+    measure: ClassVar[str] = "lebesgue"
+
+    def __init__(self, logits, raw_loc, raw_scale, min_scale: float = 1e-3, max_scale: float = 1.0):
+        _check_scales(min_scale, max_scale, "TruncatedNormalMixture")
+        self.logits, self.raw_loc, self.raw_scale = _mixture_fields(
+            "TruncatedNormalMixture", logits, raw_loc, raw_scale
+        )
+        self.min_scale, self.max_scale = float(min_scale), float(max_scale)
+
+    @classmethod
+    def from_moments(
+        cls, weights, loc, scale, min_scale: float = 1e-3, max_scale: float = 1.0
+    ) -> "TruncatedNormalMixture":
+        """The mixture with given weights `(K,)`, locations in (0, 1) and scales `(K, d)`."""
+        weights = as_float_array(weights, "TruncatedNormalMixture weights")
+        loc = as_float_array(loc, "TruncatedNormalMixture loc")
+        scale = as_float_array(scale, "TruncatedNormalMixture scale")
+        tiny = jnp.finfo(loc.dtype).eps
+        return cls(
+            jnp.log(weights),
+            _logit(jnp.clip(loc, tiny, 1 - tiny)),
+            _unbounded(scale, min_scale, max_scale),
+            min_scale,
+            max_scale,
+        )
+
+    @classmethod
+    def init(
+        cls, key, dimension: int, components: int, scale: float = 0.3, dtype=None, **bounds
+    ) -> "TruncatedNormalMixture":
+        """Equal weights, locations uniform in [0.2, 0.8]^d, all scales `scale`."""
+        dtype = dtype or jnp.zeros(()).dtype
+        loc = jax.random.uniform(key, (components, dimension), dtype, 0.2, 0.8)
+        return cls.from_moments(
+            jnp.full((components,), 1.0 / components, dtype),
+            loc,
+            jnp.full((components, dimension), scale, dtype),
+            **bounds,
+        )
+
+    @property
+    def dimension(self) -> int:
+        """Uniforms per sample: d (static)."""
+        return self.raw_loc.shape[1]
+
+    @property
+    def weights(self) -> Float[Array, " K"]:
+        """Component probabilities."""
+        return jax.nn.softmax(self.logits)
+
+    @property
+    def loc(self) -> Float[Array, "K d"]:
+        """Component locations in (0, 1)^d."""
+        return jax.nn.sigmoid(self.raw_loc)
+
+    @property
+    def scale(self) -> Float[Array, "K d"]:
+        """Component scales in (min_scale, max_scale)."""
+        return _bounded(self.raw_scale, self.min_scale, self.max_scale)
+
+    def _bounds(self):
+        loc, scale = self.loc, self.scale
+        return loc, scale, -loc / scale, (1 - loc) / scale
+
+    def sample(self, u: Float[Array, " d"]) -> Float[Array, " d"]:
+        """A point `(d,)` of [0, 1)^d."""
+        check_uniforms(u, self.dimension, "TruncatedNormalMixture")
+        index, reused = sample_reuse_from_weights(self.weights, u[0])
+        loc, scale, a, b = (array[index] for array in self._bounds())
+        z = _truncated_normal_quantile(u.at[0].set(reused), a, b)
+        return jnp.clip(loc + scale * z, 0, _one_below(u.dtype))
+
+    def component_log_pdf(self, x: Float[Array, " d"]) -> Float[Array, " K"]:
+        """log of each component's normalised density at `x`, shape `(K,)`."""
+        loc, scale, a, b = self._bounds()
+        z = (x - loc) / scale
+        per_axis = (
+            -0.5 * z**2 - jnp.log(scale) - _LOG_SQRT_2PI - _truncated_normal_log_normaliser(a, b)
+        )
+        return jnp.sum(per_axis, axis=-1)
+
+    def log_pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
+        """log q(x) (Lebesgue); `-inf` outside [0, 1)^d."""
+        value = jax.nn.logsumexp(jax.nn.log_softmax(self.logits) + self.component_log_pdf(x))
+        return _log_where(_inside_unit_cube(x), value)
+
+    def pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
+        """q(x) per unit volume; 0 outside [0, 1)^d."""
+        return jnp.exp(self.log_pdf(x))
+
+
+@final
+class LogitNormalMixture(AbstractDistribution):
+    """Mixture of diagonal logit-normals on (0, 1)^d (Lebesgue measure).
+
+    x = sigmoid(y) with y ~ N(mu_k, diag(s_k^2)) in component k (weight `softmax(logits)[k]`,
+    `mu_k = raw_loc[k]`, `s_k = min_scale + (max_scale - min_scale) * sigmoid(raw_scale[k])`).
+    The density, `N(logit x) / (x (1 - x))` per axis, has no normaliser to underflow and tends
+    to 0 at the faces; it suits integrands that live near (not on) the boundary. Sampling
+    reuses `u[0]` for the component and axis 0, as `TruncatedNormalMixture` does.
+
+    Args:
+        logits: `(K,)`; raw_loc: logit-space locations `(K, d)`; raw_scale: `(K, d)`.
+        min_scale, max_scale: static logit-space scale bounds (defaults 0.01 and 5).
+    """
+
+    logits: Float[Array, " K"]
+    raw_loc: Float[Array, "K d"]
+    raw_scale: Float[Array, "K d"]
+    min_scale: float = eqx.field(static=True)
+    max_scale: float = eqx.field(static=True)
+    measure: ClassVar[str] = "lebesgue"
+
+    def __init__(self, logits, raw_loc, raw_scale, min_scale: float = 0.01, max_scale: float = 5.0):
+        _check_scales(min_scale, max_scale, "LogitNormalMixture")
+        self.logits, self.raw_loc, self.raw_scale = _mixture_fields(
+            "LogitNormalMixture", logits, raw_loc, raw_scale
+        )
+        self.min_scale, self.max_scale = float(min_scale), float(max_scale)
+
+    @classmethod
+    def init(
+        cls, key, dimension: int, components: int, scale: float = 1.0, dtype=None, **bounds
+    ) -> "LogitNormalMixture":
+        """Equal weights, logit locations uniform in [-1, 1]^d, all logit scales `scale`."""
+        dtype = dtype or jnp.zeros(()).dtype
+        low, high = bounds.get("min_scale", 0.01), bounds.get("max_scale", 5.0)
+        return cls(
+            jnp.zeros((components,), dtype),
+            jax.random.uniform(key, (components, dimension), dtype, -1.0, 1.0),
+            _unbounded(jnp.full((components, dimension), scale, dtype), low, high),
+            **bounds,
+        )
+
+    @property
+    def dimension(self) -> int:
+        """Uniforms per sample: d (static)."""
+        return self.raw_loc.shape[1]
+
+    @property
+    def weights(self) -> Float[Array, " K"]:
+        """Component probabilities."""
+        return jax.nn.softmax(self.logits)
+
+    @property
+    def scale(self) -> Float[Array, "K d"]:
+        """Logit-space scales in (min_scale, max_scale)."""
+        return _bounded(self.raw_scale, self.min_scale, self.max_scale)
+
+    def sample(self, u: Float[Array, " d"]) -> Float[Array, " d"]:
+        """A point `(d,)` of (0, 1)^d."""
+        check_uniforms(u, self.dimension, "LogitNormalMixture")
+        index, reused = sample_reuse_from_weights(self.weights, u[0])
+        u = jnp.clip(u.at[0].set(reused), jnp.finfo(u.dtype).tiny, _one_below(u.dtype))
+        y = self.raw_loc[index] + self.scale[index] * ndtri(u)
+        return jnp.clip(jax.nn.sigmoid(y), 0, _one_below(u.dtype))
+
+    def component_log_pdf(self, x: Float[Array, " d"]) -> Float[Array, " K"]:
+        """log of each component's density at `x`, shape `(K,)`."""
+        inside = (x > 0) & (x < 1)
+        x = jnp.where(inside, x, jnp.full_like(x, 0.5))
+        y = _logit(x)
+        scale = self.scale
+        z = (y - self.raw_loc) / scale
+        per_axis = -0.5 * z**2 - jnp.log(scale) - _LOG_SQRT_2PI - jnp.log(x) - jnp.log1p(-x)
+        return _log_where(jnp.all(inside), jnp.sum(per_axis, axis=-1))
+
+    def log_pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
+        """log q(x) (Lebesgue); `-inf` outside (0, 1)^d."""
+        return jax.nn.logsumexp(jax.nn.log_softmax(self.logits) + self.component_log_pdf(x))
+
+    def pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
+        """q(x) per unit volume; 0 outside (0, 1)^d."""
+        return jnp.exp(self.log_pdf(x))
+
+
+def _mixture_fields(name: str, logits, raw_loc, raw_scale):
+    logits = as_float_array(logits, f"{name} logits")
+    raw_loc = as_float_array(raw_loc, f"{name} raw_loc", logits.dtype)
+    raw_scale = as_float_array(raw_scale, f"{name} raw_scale", logits.dtype)
+    if logits.ndim != 1 or raw_loc.ndim != 2 or raw_loc.shape[0] != logits.shape[0]:
+        raise ValueError(
+            f"{name}: need logits (K,) and raw_loc (K, d), got {logits.shape}, {raw_loc.shape}."
+        )
+    if raw_scale.shape != raw_loc.shape:
+        raise ValueError(
+            f"{name}: raw_scale must have shape {raw_loc.shape}, got {raw_scale.shape}."
+        )
+    return logits, raw_loc, raw_scale
+
+
+# --------------------------------------------------------------------------------------------
+# Directions.
+
+
+def _log_vmf_normaliser(kappa: Array) -> Array:
+    # log(kappa / (2 pi (1 - exp(-2 kappa)))): the density written as C exp(kappa (mu.x - 1)),
+    # which neither overflows (large kappa) nor loses precision (small kappa, via expm1).
+    return jnp.log(kappa) - jnp.log(2 * jnp.pi) - jnp.log(-jnp.expm1(-2 * kappa))
+
+
+@final
+class VonMisesFisherMixture(AbstractDistribution):
+    """Mixture of von Mises-Fisher lobes on the unit sphere (solid-angle measure).
+
+    Lobe k has weight `softmax(logits)[k]`, mean direction `raw_mean[k] / |raw_mean[k]|` and
+    concentration `kappa = exp(log_min + (log_max - log_min) * sigmoid(raw_kappa[k]))` in
+    (min_kappa, max_kappa). Its density `kappa / (2 pi (1 - e^(-2 kappa))) e^(kappa (mu.x - 1))`
+    is computed in log space, finite in float32 for kappa up to 1e6. Sampling uses Jakob's
+    stable inversion `w = 1 + log(u + (1 - u) e^(-2 kappa)) / kappa`; `u[0]` picks the lobe and
+    is reused for `w`, `u[1]` is the azimuth. `dimension` is 2.
+
+    Args:
+        logits: `(K,)`; raw_mean: `(K, 3)`, not zero; raw_kappa: `(K,)`.
+        min_kappa, max_kappa: static bounds (defaults 1e-2 and 1e5).
+    """
+
+    logits: Float[Array, " K"]
+    raw_mean: Float[Array, "K 3"]
+    raw_kappa: Float[Array, " K"]
+    min_kappa: float = eqx.field(static=True)
+    max_kappa: float = eqx.field(static=True)
+    dimension: ClassVar[int] = 2
+    measure: ClassVar[str] = "solid_angle"
+
+    def __init__(
+        self, logits, raw_mean, raw_kappa, min_kappa: float = 1e-2, max_kappa: float = 1e5
+    ):
+        if not (0 < min_kappa < max_kappa):
+            raise ValueError("VonMisesFisherMixture: need 0 < min_kappa < max_kappa.")
+        logits = as_float_array(logits, "VonMisesFisherMixture logits")
+        raw_mean = as_float_array(raw_mean, "VonMisesFisherMixture raw_mean", logits.dtype)
+        raw_kappa = as_float_array(raw_kappa, "VonMisesFisherMixture raw_kappa", logits.dtype)
+        k = logits.shape[0] if logits.ndim == 1 else -1
+        if logits.ndim != 1 or raw_mean.shape != (k, 3) or raw_kappa.shape != (k,):
+            raise ValueError(
+                "VonMisesFisherMixture: need logits (K,), raw_mean (K, 3), raw_kappa (K,), got "
+                f"{logits.shape}, {raw_mean.shape}, {raw_kappa.shape}."
+            )
+        if is_concrete(raw_mean) and not bool(jnp.all(jnp.linalg.norm(raw_mean, axis=-1) > 0)):
+            raise ValueError("VonMisesFisherMixture: raw_mean rows must not be zero.")
+        self.logits, self.raw_mean, self.raw_kappa = logits, raw_mean, raw_kappa
+        self.min_kappa, self.max_kappa = float(min_kappa), float(max_kappa)
+
+    @classmethod
+    def from_moments(
+        cls, weights, mean, kappa, min_kappa: float = 1e-2, max_kappa: float = 1e5
+    ) -> "VonMisesFisherMixture":
+        """The mixture with weights `(K,)`, mean directions `(K, 3)` and concentrations `(K,)`."""
+        weights = as_float_array(weights, "VonMisesFisherMixture weights")
+        kappa = as_float_array(kappa, "VonMisesFisherMixture kappa", weights.dtype)
+        low, high = math.log(min_kappa), math.log(max_kappa)
+        return cls(
+            jnp.log(weights),
+            as_float_array(mean, "VonMisesFisherMixture mean", weights.dtype),
+            _unbounded(jnp.log(kappa), low, high),
+            min_kappa,
+            max_kappa,
+        )
+
+    @classmethod
+    def init(
+        cls, key, components: int, kappa: float = 2.0, dtype=None, **bounds
+    ) -> "VonMisesFisherMixture":
+        """Equal weights, mean directions uniform on the sphere, all concentrations `kappa`."""
+        dtype = dtype or jnp.zeros(()).dtype
+        u = jax.random.uniform(key, (components, 2), dtype)
+        mean = jax.vmap(warp.square_to_uniform_sphere)(u)
+        return cls.from_moments(
+            jnp.full((components,), 1.0 / components, dtype),
+            mean,
+            jnp.full((components,), kappa, dtype),
+            **bounds,
+        )
+
+    @property
+    def weights(self) -> Float[Array, " K"]:
+        """Lobe probabilities."""
+        return jax.nn.softmax(self.logits)
+
+    @property
+    def mean(self) -> Float[Array, "K 3"]:
+        """Unit mean directions."""
+        norm = jnp.linalg.norm(self.raw_mean, axis=-1, keepdims=True)
+        return self.raw_mean / jnp.maximum(norm, jnp.finfo(norm.dtype).tiny)
+
+    @property
+    def kappa(self) -> Float[Array, " K"]:
+        """Concentrations in (min_kappa, max_kappa)."""
+        low, high = math.log(self.min_kappa), math.log(self.max_kappa)
+        return jnp.exp(_bounded(self.raw_kappa, low, high))
+
+    def sample(self, u: Float[Array, " 2"]) -> Float[Array, " 3"]:
+        """A unit vector `(3,)`."""
+        check_uniforms(u, 2, "VonMisesFisherMixture")
+        index, reused = sample_reuse_from_weights(self.weights, u[0])
+        kappa = self.kappa[index]
+        w = 1 + jnp.log(reused + (1 - reused) * jnp.exp(-2 * kappa)) / kappa
+        w = jnp.clip(w, -1, 1)
+        radius = jnp.sqrt(jnp.maximum(1 - w * w, 0))
+        phi = 2 * jnp.pi * u[1]
+        local = jnp.stack([radius * jnp.cos(phi), radius * jnp.sin(phi), w])
+        return warp.to_world(warp.coordinate_system(self.mean[index]), local)
+
+    def component_log_pdf(self, x: Float[Array, " 3"]) -> Float[Array, " K"]:
+        """log of each lobe's density per unit solid angle at `x`, shape `(K,)`."""
+        kappa = self.kappa
+        return _log_vmf_normaliser(kappa) + kappa * (self.mean @ x - 1)
+
+    def log_pdf(self, x: Float[Array, " 3"]) -> Float[Array, ""]:
+        """log q(x) per unit solid angle."""
+        return jax.nn.logsumexp(jax.nn.log_softmax(self.logits) + self.component_log_pdf(x))
+
+    def pdf(self, x: Float[Array, " 3"]) -> Float[Array, ""]:
+        """q(x) per unit solid angle."""
+        return jnp.exp(self.log_pdf(x))
+
+
+# --------------------------------------------------------------------------------------------
+# The defensive mixture.
+
+
+def default_prior(family: AbstractDistribution) -> AbstractDistribution:
+    """The uniform distribution on `family`'s domain: the unit cube or the unit sphere."""
+    dtype = next(
+        (leaf.dtype for leaf in jax.tree.leaves(family) if eqx.is_inexact_array(leaf)),
+        jnp.zeros(()).dtype,
+    )
+    if family.measure == "lebesgue":
+        d = family.dimension
+        return UniformBox(jnp.zeros((d,), dtype), jnp.ones((d,), dtype))
+    if family.measure == "solid_angle":
+        return UniformSphere()
+    raise ValueError(
+        f"No default prior for measure {family.measure!r}; pass prior= (a distribution on the "
+        "same domain)."
+    )
+
+
+@final
+class Defensive(AbstractDistribution):
+    """The defensive mixture `(1 - weight) q(x) + weight p0(x)` of a family and a prior.
+
+    Hesterberg's defensive importance sampling: whatever the fitted `family` does, the weight
+    `f / q_defensive <= f / (weight p0)` stays bounded, so a family that collapsed onto a spike
+    (or has no mass where `f` is not zero) cannot make the variance infinite. `weight` is a
+    static float, never trained. `u[0] < weight` selects the prior; `u[0]` is then remapped to
+    [0, 1) and reused, so `dimension` is the larger of the two. The density is combined in log
+    space (`logaddexp`).
+
+    Args:
+        family: the learned distribution.
+        prior: a distribution with the same measure and sample shape (default `default_prior`).
+        weight: the prior's share in [0, 1]; 0 turns the defence off, 1 is the prior alone.
+    """
+
+    family: AbstractDistribution
+    prior: AbstractDistribution
+    weight: float = eqx.field(static=True)
+
+    def __init__(self, family, prior=None, weight: float = 0.1):
+        if not isinstance(family, AbstractDistribution):
+            raise ValueError(f"Defensive: family must be a distribution, got {family!r}.")
+        prior = default_prior(family) if prior is None else prior
+        if not isinstance(prior, AbstractDistribution):
+            raise ValueError(f"Defensive: prior must be a distribution, got {prior!r}.")
+        if prior.measure != family.measure:
+            raise ValueError(
+                f"Defensive: prior measure {prior.measure!r} != family measure {family.measure!r}."
+            )
+        weight = float(weight)
+        if not 0.0 <= weight <= 1.0:
+            raise ValueError(f"Defensive: weight must lie in [0, 1], got {weight}.")
+        self.family, self.prior, self.weight = family, prior, weight
+
+    @property
+    def dimension(self) -> int:
+        """Uniforms per sample: the larger of the family's and the prior's (static)."""
+        return max(self.family.dimension, self.prior.dimension)
+
+    @property
+    def measure(self) -> str:
+        """The family's measure."""
+        return self.family.measure
+
+    def sample(self, u: Float[Array, " dimension"]) -> Array:
+        """One sample: from the prior when `u[0] < weight`, else from the family."""
+        check_uniforms(u, self.dimension, "Defensive")
+        weight = self.weight
+        if weight == 0.0:
+            return self.family.sample(u[: self.family.dimension])
+        if weight == 1.0:
+            return self.prior.sample(u[: self.prior.dimension])
+        use_prior = u[0] < weight
+        remapped = jnp.where(use_prior, u[0] / weight, (u[0] - weight) / (1 - weight))
+        remapped = jnp.clip(remapped, 0, _one_below(u.dtype))
+        u = u.at[0].set(remapped)
+        from_prior = self.prior.sample(u[: self.prior.dimension])
+        from_family = self.family.sample(u[: self.family.dimension])
+        return jnp.where(use_prior, from_prior, from_family)
+
+    def log_pdf(self, x: Array) -> Float[Array, ""]:
+        """log((1 - weight) q(x) + weight p0(x)), with respect to `measure`."""
+        if self.weight == 0.0:
+            return self.family.log_pdf(x)
+        if self.weight == 1.0:
+            return self.prior.log_pdf(x)
+        return jnp.logaddexp(
+            math.log1p(-self.weight) + self.family.log_pdf(x),
+            math.log(self.weight) + self.prior.log_pdf(x),
+        )
+
+    def pdf(self, x: Array) -> Float[Array, ""]:
+        """The mixture density with respect to `measure`."""
+        return jnp.exp(self.log_pdf(x))

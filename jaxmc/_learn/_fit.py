@@ -1,0 +1,495 @@
+"""`fit`: learn an importance distribution for an integrand, then validate it on fresh samples."""
+
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array
+
+from .._distributions._base import AbstractDistribution
+from .._estimators._estimate import Estimate, from_contributions
+from ._closed_form import closed_form_update
+from ._families import Defensive
+from ._losses import _safe_log, resolve_loss
+
+MODES = ("deterministic", "stochastic", "closed_form")
+
+
+class FitResult(eqx.Module):
+    """What `fit` learned and how well it does on fresh samples.
+
+    Attributes:
+        distribution: the fitted `Defensive` mixture (family plus prior); sample from it.
+        loss_history: deterministic and closed-form modes: the loss at the end of each round on
+            that round's survey, `(rounds,)`; stochastic mode: the loss of every step,
+            `(num_steps,)` (a noisy on-policy estimate).
+        initial_loss: deterministic mode: the loss at the start of each round, `(rounds,)`
+            (the round's survey, before minimising); otherwise the first entry of the history.
+        steps: BFGS/LBFGS steps of the chosen start per round `(rounds,)` (deterministic), or
+            optimiser steps taken (stochastic), or closed-form updates (closed form).
+        success: deterministic mode: every round's chosen start met the solver's stopping rule
+            (`optimistix.RESULTS.successful`; that is *not* a guarantee of a good fit: read the
+            validation fields). Stochastic mode: no step was skipped for non-finite gradients.
+        skipped_steps: stochastic mode: steps whose gradient was not finite and were not applied.
+        estimate: the integral estimated from the validation samples of the fitted distribution
+            (an honest `Estimate`: these samples took no part in training).
+        relative_variance: variance of one weight f/q over I^2, on the validation samples.
+        baseline_relative_variance: the same for the prior (plain Monte Carlo when uniform), on
+            as many fresh prior samples.
+        variance_reduction: baseline_relative_variance / relative_variance.
+        efficiency: unweighting efficiency mean(w) / max(w) of the validation weights w = |f|/q
+            (1 for a perfect sampler).
+        num_evaluations: integrand evaluations spent on training (surveys or steps).
+        num_validation_evaluations: evaluations spent on validation (fitted plus baseline).
+    """
+
+    distribution: Defensive
+    loss_history: Array
+    initial_loss: Array
+    steps: Array
+    success: Array
+    skipped_steps: Array
+    estimate: Estimate
+    relative_variance: Array
+    baseline_relative_variance: Array
+    variance_reduction: Array
+    efficiency: Array
+    num_evaluations: Array
+    num_validation_evaluations: Array
+
+
+def _evaluate(integrand: Callable, x: Array) -> Array:
+    values = jax.vmap(integrand)(x)
+    values = jnp.asarray(values)
+    if values.shape != x.shape[:1]:
+        raise ValueError(
+            f"fit: the integrand must return one real scalar per sample, got {values.shape[1:]}."
+        )
+    if not jnp.issubdtype(values.dtype, jnp.floating):
+        values = values.astype(x.dtype if jnp.issubdtype(x.dtype, jnp.floating) else float)
+    return eqx.error_if(
+        values,
+        ~jnp.all(jnp.isfinite(values)),
+        "jaxmc.learn.fit: the integrand returned NaN or infinity at a sample.",
+    )
+
+
+def _rbg_key(key) -> Array:
+    """An `rbg` key derived from any JAX key (typed of any implementation, or legacy uint32).
+
+    XLA's RngBitGenerator compiles in about a tenth of threefry's time on CPU (0.11 s vs
+    0.63 s for 8192 x 4 uniforms), and compile time is most of a small fit's wall time.
+    """
+    if not _is_typed(key):
+        raw = jnp.asarray(key)
+        if raw.dtype != jnp.uint32 or raw.shape != (2,):
+            raise TypeError(
+                f"fit: key must be a JAX key such as jax.random.key(seed), got {key!r}."
+            )
+        key = jax.random.wrap_key_data(raw)
+    words = jax.random.key_data(jax.random.split(key, 2)).reshape(-1)[:4]
+    return jax.random.wrap_key_data(words, impl="rbg")
+
+
+def _is_typed(key) -> bool:
+    return jnp.issubdtype(getattr(key, "dtype", None), jax.dtypes.prng_key)
+
+
+def _iid_uniform(key, n: int, dimension: int, *, dtype):
+    return jax.random.uniform(key, (n, dimension), dtype)
+
+
+def _draw(model: AbstractDistribution, points: Callable, key, n: int, dtype):
+    u = points(key, n, model.dimension, dtype=dtype)
+    x = jax.vmap(model.sample)(u)
+    return x, jax.vmap(model.log_pdf)(x)
+
+
+def _relative_variance(f_values: Array, log_pdf: Array) -> tuple[Array, Array, Estimate]:
+    f_abs = jnp.abs(f_values)
+    nonzero = f_abs > 0
+    log_w = jnp.where(nonzero, _safe_log(f_abs) - log_pdf, -jnp.inf)
+    weight = jnp.where(nonzero, jnp.exp(jnp.where(nonzero, log_w, 0)), 0)
+    signed = jnp.where(nonzero, jnp.sign(f_values) * weight, 0)
+    estimate = from_contributions(signed)
+    mean = jnp.mean(weight)
+    relative = jnp.var(weight, ddof=1) / mean**2
+    efficiency = mean / jnp.max(weight)
+    return relative, efficiency, estimate
+
+
+def _dtype_of(tree) -> Any:
+    leaves = [leaf for leaf in jax.tree.leaves(tree) if eqx.is_inexact_array(leaf)]
+    if not leaves:
+        raise ValueError("fit: the family has no floating-point parameters to learn.")
+    return leaves[0].dtype
+
+
+def fit(
+    integrand: Callable[[Array], Array],
+    family: AbstractDistribution,
+    *,
+    key: Any,
+    num_samples: int = 4096,
+    mode: str = "deterministic",
+    loss: str | Callable = "chi2",
+    defensive: float = 0.1,
+    prior: AbstractDistribution | None = None,
+    rounds: int = 3,
+    starts: int = 1,
+    start_noise: float = 0.5,
+    solver: Any = None,
+    max_steps: int = 100,
+    closed_form_steps: int | None = None,
+    optimizer: Any = None,
+    num_steps: int = 300,
+    num_validation: int | None = None,
+    points: Callable | None = None,
+) -> FitResult:
+    """Fits `family` so that |f|/q is as flat as possible, then validates on fresh samples.
+
+    The model sampled from is `Defensive(family, prior, defensive)`: with the default weight
+    0.1 on the uniform prior every weight f/q is at most 10 f/p0, so no fit can make the
+    variance infinite. Modes:
+
+    - `"deterministic"`: each of `rounds` rounds draws `num_samples` survey samples from the
+      current model (common random numbers), evaluates f once, and minimises the loss, now a
+      fixed smooth function of the parameters, with `optimistix.minimise` (default BFGS; rtol =
+      atol = 1e-6 in float64, 1e-4 in float32; `throw=False`, the result is reported). With
+      `starts > 1` the minimisation runs from that many starts at once (`vmap`): the given
+      parameters and copies perturbed by `start_noise` standard normals (raw parameters are
+      unconstrained, so every start is valid); the best final loss wins. Then the next round
+      re-surveys from the fitted model. Use float64 (`jax.enable_x64`) for tight tolerances.
+      `closed_form_steps` rebin / EM steps pre-train on each survey before the minimiser.
+    - `"stochastic"`: `num_steps` steps, each on `num_samples` fresh samples from the current
+      model with stop-gradient weights (on-policy: the gradient of the loss estimate is an
+      unbiased estimate of the loss gradient), updated by an optax `optimizer` (default
+      `optax.adam(0.02)`), all inside one `lax.scan`.
+    - `"closed_form"`: `rounds` rounds of survey then `closed_form_steps` (default 5) closed-form
+      updates (`rebin` for a `PiecewiseGrid`, `em_step` for mixtures): the VEGAS / EM baseline.
+
+    Everything is traceable; `fit` under `jax.jit` (integrand and family structure fixed)
+    compiles once. The integrand is integrated over the family's measure (Lebesgue on the unit
+    cube, solid angle on the sphere); its values must be real scalars, NaN or infinity raises.
+
+    Args:
+        integrand: `f(x)` for one sample `x` of the family's shape; returns a scalar.
+        family: the initial distribution (`jaxmc.learn` family, or any distribution whose
+            floating array fields are unconstrained parameters and which has `log_pdf`).
+        key: a JAX key; surveys, starts, steps and validation use independent subkeys.
+        num_samples: survey size per round (deterministic, closed form) or batch per step.
+        mode: `"deterministic"`, `"stochastic"` or `"closed_form"`.
+        loss: a name in `jaxmc.learn.LOSSES` or a function `(model, f_values, x, sampling_pdf)`.
+        defensive: the prior's weight in the defensive mixture, in [0, 1].
+        prior: defensive prior (default: uniform on the family's domain).
+        rounds: survey-and-refit rounds (deterministic, closed form).
+        starts: multi-start count (deterministic).
+        start_noise: standard deviation of the perturbation of the extra starts' raw parameters.
+        solver: an `optimistix` minimiser (default `optimistix.BFGS`).
+        max_steps: solver steps per round.
+        closed_form_steps: closed-form updates per round (pre-training in deterministic mode).
+        optimizer: an optax `GradientTransformation` (stochastic mode).
+        num_steps: optimiser steps (stochastic mode).
+        num_validation: fresh samples for validation (default `num_samples`), drawn iid from the
+            fitted model and as many again from the prior for the baseline.
+        points: point-set function `(key, n, dimension, dtype=)` for surveys and steps (default:
+            iid uniforms from `jax.random.uniform`); validation is always iid.
+
+    Returns:
+        A `FitResult`.
+    """
+    if mode not in MODES:
+        raise ValueError(f"fit: mode must be one of {MODES}, got {mode!r}.")
+    if not isinstance(family, AbstractDistribution):
+        raise ValueError(f"fit: family must be a distribution, got {family!r}.")
+    for name, value in (("num_samples", num_samples), ("rounds", rounds), ("starts", starts)):
+        if int(value) != value or value < 1:
+            raise ValueError(f"fit: {name} must be a positive integer, got {value}.")
+    if num_samples < 2:
+        raise ValueError("fit: num_samples must be at least 2.")
+    loss_fn = resolve_loss(loss)
+    # `jax.random.uniform` on an rbg key, not `points.independent`: with XLA's classic CPU
+    # emitters (jaxmc/_xla.py) the fused integer hash of `independent` feeding a Defensive
+    # sampler took minutes to compile.
+    points = _iid_uniform if points is None else points
+    num_validation = num_samples if num_validation is None else int(num_validation)
+    if num_validation < 2:
+        raise ValueError("fit: num_validation must be at least 2.")
+    dtype = _dtype_of(family)
+    prior_model = Defensive(family, prior, defensive).prior
+    params0, static = eqx.partition(family, eqx.is_inexact_array)
+    settings = dict(
+        integrand=integrand,
+        loss_fn=loss_fn,
+        points=points,
+        num_samples=num_samples,
+        mode=mode,
+        rounds=rounds,
+        starts=starts,
+        start_noise=start_noise,
+        solver=solver,
+        max_steps=max_steps,
+        closed_form_steps=closed_form_steps,
+        optimizer=optimizer,
+        num_steps=num_steps,
+        num_validation=num_validation,
+        dtype=dtype,
+        prior_model=prior_model,
+        defensive=defensive,
+        static=static,
+    )
+    # One compiled program for the whole fit (rounds, starts, validation); under an outer
+    # `jit` this inner one is inlined.
+    return jax.jit(lambda params, key: _fit(params, key, **settings))(params0, key)
+
+
+def _fit(
+    params0,
+    key,
+    *,
+    integrand,
+    loss_fn,
+    points,
+    num_samples,
+    mode,
+    rounds,
+    starts,
+    start_noise,
+    solver,
+    max_steps,
+    closed_form_steps,
+    optimizer,
+    num_steps,
+    num_validation,
+    dtype,
+    prior_model,
+    defensive,
+    static,
+) -> FitResult:
+    def build(params) -> Defensive:
+        return Defensive(eqx.combine(params, static), prior_model, defensive)
+
+    train_key, validation_key = jax.random.split(_rbg_key(key))
+    if mode == "deterministic":
+        trained = _deterministic(
+            build,
+            params0,
+            integrand,
+            loss_fn,
+            points,
+            train_key,
+            num_samples,
+            dtype,
+            rounds=rounds,
+            starts=starts,
+            start_noise=start_noise,
+            solver=solver,
+            max_steps=max_steps,
+            closed_form_steps=closed_form_steps or 0,
+            static=static,
+        )
+    elif mode == "stochastic":
+        trained = _stochastic(
+            build,
+            params0,
+            integrand,
+            loss_fn,
+            points,
+            train_key,
+            num_samples,
+            dtype,
+            optimizer=optimizer,
+            num_steps=num_steps,
+        )
+    else:
+        steps = 5 if closed_form_steps is None else closed_form_steps
+        if steps < 1:
+            raise ValueError("fit: closed_form mode needs closed_form_steps >= 1.")
+        trained = _closed_form(
+            build,
+            params0,
+            integrand,
+            loss_fn,
+            points,
+            train_key,
+            num_samples,
+            dtype,
+            rounds=rounds,
+            steps=steps,
+            static=static,
+        )
+    params, history, initial, steps_taken, success, skipped, evaluations = trained
+    model = build(params)
+
+    fitted_key, baseline_key = jax.random.split(validation_key)
+    x, log_q = _draw(model, _iid_uniform, fitted_key, num_validation, dtype)
+    relative, efficiency, estimate = _relative_variance(_evaluate(integrand, x), log_q)
+    x0, log_p0 = _draw(prior_model, _iid_uniform, baseline_key, num_validation, dtype)
+    baseline, _, _ = _relative_variance(_evaluate(integrand, x0), log_p0)
+    return FitResult(
+        distribution=model,
+        loss_history=history,
+        initial_loss=initial,
+        steps=steps_taken,
+        success=success,
+        skipped_steps=skipped,
+        estimate=estimate,
+        relative_variance=relative,
+        baseline_relative_variance=baseline,
+        variance_reduction=baseline / relative,
+        efficiency=efficiency,
+        num_evaluations=jnp.asarray(evaluations, dtype),
+        num_validation_evaluations=jnp.asarray(2 * num_validation, dtype),
+    )
+
+
+def _survey(build, params, integrand, points, key, n, dtype):
+    model = build(params)
+    x, log_p = _draw(model, points, key, n, dtype)
+    return x, _evaluate(integrand, x), jnp.exp(log_p)
+
+
+def _default_solver(dtype):
+    tolerance = 1e-6 if jnp.dtype(dtype) == jnp.float64 else 1e-4
+    return optx.BFGS(rtol=tolerance, atol=tolerance)
+
+
+def _pretrain(params, static, x, f_values, p, steps):
+    if steps == 0:
+        return params
+
+    def update(_, params):
+        family = closed_form_update(eqx.combine(params, static), x, f_values, p)
+        return eqx.filter(family, eqx.is_inexact_array)
+
+    # A loop, not unrolled: compile time stays that of one update.
+    return jax.lax.fori_loop(0, steps, update, params)
+
+
+def _deterministic(
+    build,
+    params0,
+    integrand,
+    loss_fn,
+    points,
+    key,
+    n,
+    dtype,
+    *,
+    rounds,
+    starts,
+    start_noise,
+    solver,
+    max_steps,
+    closed_form_steps,
+    static,
+):
+    solver = _default_solver(dtype) if solver is None else solver
+
+    def objective(params, args):
+        x, f_values, p = args
+        value = loss_fn(build(params), f_values, x, p)
+        # BFGS's line search must see a non-finite loss as "worse", never as NaN.
+        return jnp.where(jnp.isfinite(value), value, jnp.inf)
+
+    def one_start(params, args):
+        solution = optx.minimise(
+            objective, solver, params, args=args, max_steps=max_steps, throw=False
+        )
+        return (
+            solution.value,
+            objective(solution.value, args),
+            solution.stats["num_steps"],
+            solution.result == optx.RESULTS.successful,
+        )
+
+    def round_(params, round_key):
+        survey_key, start_key = jax.random.split(round_key)
+        x, f_values, p = _survey(build, params, integrand, points, survey_key, n, dtype)
+        params = _pretrain(params, static, x, f_values, p, closed_form_steps)
+        args = (x, f_values, p)
+        initial = objective(params, args)
+        leaves, treedef = jax.tree.flatten(params)
+        noise_keys = jax.random.split(start_key, len(leaves))
+        scale = jnp.where(jnp.arange(starts) == 0, 0.0, start_noise).astype(dtype)
+        stacked = [
+            leaf[None]
+            + scale.reshape((starts,) + (1,) * leaf.ndim)
+            * jax.random.normal(k, (starts,) + leaf.shape, leaf.dtype)
+            for leaf, k in zip(leaves, noise_keys, strict=True)
+        ]
+        values, losses, steps, ok = jax.vmap(one_start, in_axes=(0, None))(
+            jax.tree.unflatten(treedef, stacked), args
+        )
+        best = jnp.argmin(losses)
+        # Keep the round's starting point if no start improved on it (e.g. all diverged).
+        improved = losses[best] <= initial
+        chosen = jax.tree.map(
+            lambda stack, old: jnp.where(improved, stack[best], old), values, params
+        )
+        final = jnp.where(improved, losses[best], initial)
+        return chosen, (final, initial, steps[best], ok[best] & improved)
+
+    keys = jax.random.split(key, rounds)
+    params, (history, initial, steps, ok) = jax.lax.scan(round_, params0, keys)
+    return params, history, initial, steps, jnp.all(ok), jnp.zeros((), jnp.int32), rounds * n
+
+
+def _closed_form(
+    build, params0, integrand, loss_fn, points, key, n, dtype, *, rounds, steps, static
+):
+    def round_(params, round_key):
+        x, f_values, p = _survey(build, params, integrand, points, round_key, n, dtype)
+        initial = loss_fn(build(params), f_values, x, p)
+        params = _pretrain(params, static, x, f_values, p, steps)
+        return params, (loss_fn(build(params), f_values, x, p), initial)
+
+    keys = jax.random.split(key, rounds)
+    params, (history, initial) = jax.lax.scan(round_, params0, keys)
+    steps_taken = jnp.full((rounds,), steps, jnp.int32)
+    ok = jnp.all(jnp.isfinite(history))
+    return params, history, initial, steps_taken, ok, jnp.zeros((), jnp.int32), rounds * n
+
+
+def _stochastic(build, params0, integrand, loss_fn, points, key, n, dtype, *, optimizer, num_steps):
+    try:
+        import optax
+    except ImportError as error:  # pragma: no cover - optax is a dependency
+        raise ImportError("fit(mode='stochastic') needs optax (pip install optax).") from error
+    optimizer = optax.adam(0.02) if optimizer is None else optimizer
+    state0 = optimizer.init(params0)
+
+    def step(carry, step_key):
+        params, state, skipped = carry
+        frozen = jax.lax.stop_gradient(params)
+        x, f_values, p = _survey(build, frozen, integrand, points, step_key, n, dtype)
+
+        def objective(params):
+            return loss_fn(build(params), f_values, jax.lax.stop_gradient(x), p)
+
+        value, grads = jax.value_and_grad(objective)(params)
+        finite = jnp.isfinite(value) & jnp.all(
+            jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree.leaves(grads)])
+        )
+        updates, new_state = optimizer.update(grads, state, params)
+        new_params = optax.apply_updates(params, updates)
+        params = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_params, params)
+        state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_state, state)
+        return (params, state, skipped + (~finite).astype(jnp.int32)), value
+
+    keys = jax.random.split(key, num_steps)
+    (params, _, skipped), history = jax.lax.scan(
+        step, (params0, state0, jnp.zeros((), jnp.int32)), keys
+    )
+    return (
+        params,
+        history,
+        history[:1],
+        jnp.asarray(num_steps, jnp.int32),
+        skipped == 0,
+        skipped,
+        num_steps * n,
+    )

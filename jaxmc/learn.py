@@ -1,0 +1,49 @@
+"""Learning importance distributions: parametric families fitted by gradient or in closed form.
+
+A family is an `eqx.Module` distribution whose floating fields are unconstrained parameters
+(softmax logits, sigmoid locations, squashed scales), with exact `sample(u)` and a log-space
+`log_pdf`. `fit(integrand, family, key=...)` wraps it in a `Defensive` mixture with the
+uniform prior (weight 0.1 by default), fits it to |f| by one of the losses (all with the
+signature `(model, f_values, x, sampling_pdf)`) in the deterministic mode (common random numbers,
+`optimistix` BFGS, multi-start, re-survey), the stochastic mode (fresh samples, optax) or the
+closed-form mode (VEGAS-style `rebin`, weighted `em_step`), and validates the result on fresh
+samples (`FitResult`). See docs/learn.md.
+"""
+
+from ._learn._closed_form import em_step as em_step
+from ._learn._closed_form import rebin as rebin
+from ._learn._families import Defensive as Defensive
+from ._learn._families import LogitNormalMixture as LogitNormalMixture
+from ._learn._families import PiecewiseGrid as PiecewiseGrid
+from ._learn._families import TruncatedNormalMixture as TruncatedNormalMixture
+from ._learn._families import VonMisesFisherMixture as VonMisesFisherMixture
+from ._learn._families import default_prior as default_prior
+from ._learn._fit import MODES as MODES
+from ._learn._fit import FitResult as FitResult
+from ._learn._fit import fit as fit
+from ._learn._losses import LOSSES as LOSSES
+from ._learn._losses import forward_kl as forward_kl
+from ._learn._losses import pearson_chi2 as pearson_chi2
+from ._learn._losses import reverse_kl as reverse_kl
+from ._learn._losses import second_moment as second_moment
+from ._learn._losses import variance as variance
+
+__all__ = [
+    "LOSSES",
+    "MODES",
+    "Defensive",
+    "FitResult",
+    "LogitNormalMixture",
+    "PiecewiseGrid",
+    "TruncatedNormalMixture",
+    "VonMisesFisherMixture",
+    "default_prior",
+    "em_step",
+    "fit",
+    "forward_kl",
+    "pearson_chi2",
+    "rebin",
+    "reverse_kl",
+    "second_moment",
+    "variance",
+]
