@@ -84,12 +84,7 @@ def _rbg_key(key) -> Array:
     0.63 s for 8192 x 4 uniforms), and compile time is most of a small fit's wall time.
     """
     if not _is_typed(key):
-        raw = jnp.asarray(key)
-        if raw.dtype != jnp.uint32 or raw.shape != (2,):
-            raise TypeError(
-                f"fit: key must be a JAX key such as jax.random.key(seed), got {key!r}."
-            )
-        key = jax.random.wrap_key_data(raw)
+        key = jax.random.wrap_key_data(jnp.asarray(key, jnp.uint32))
     words = jax.random.key_data(jax.random.split(key, 2)).reshape(-1)[:4]
     return jax.random.wrap_key_data(words, impl="rbg")
 
@@ -210,6 +205,8 @@ def fit(
             raise ValueError(f"fit: {name} must be a positive integer, got {value}.")
     if num_samples < 2:
         raise ValueError("fit: num_samples must be at least 2.")
+    if not _is_typed(key) and (getattr(key, "dtype", None) != jnp.uint32 or jnp.shape(key) != (2,)):
+        raise TypeError(f"fit: key must be a JAX key such as jax.random.key(seed), got {key!r}.")
     loss_fn = resolve_loss(loss)
     # `jax.random.uniform` on an rbg key, not `points.independent`: with XLA's classic CPU
     # emitters (jaxmc/_xla.py) the fused integer hash of `independent` feeding a Defensive
