@@ -70,7 +70,7 @@ def rebin(
 
 
 def _responsibilities(mixture, x: Array) -> Array:
-    log_joint = jax.nn.log_softmax(mixture.logits) + jax.vmap(mixture.component_log_pdf)(x)
+    log_joint = jax.nn.log_softmax(mixture.logits)[None, :] + jax.vmap(mixture.component_log_pdf)(x)
     return jax.nn.softmax(log_joint, axis=-1)  # (n, K)
 
 

@@ -270,7 +270,7 @@ class TruncatedNormalMixture(AbstractDistribution):
     def component_log_pdf(self, x: Float[Array, " d"]) -> Float[Array, " K"]:
         """log of each component's normalised density at `x`, shape `(K,)`."""
         loc, scale, a, b = self._bounds()
-        z = (x - loc) / scale
+        z = (x[None, :] - loc) / scale
         per_axis = (
             -0.5 * z**2 - jnp.log(scale) - _LOG_SQRT_2PI - _truncated_normal_log_normaliser(a, b)
         )
@@ -358,8 +358,10 @@ class LogitNormalMixture(AbstractDistribution):
         x = jnp.where(inside, x, jnp.full_like(x, 0.5))
         y = _logit(x)
         scale = self.scale
-        z = (y - self.raw_loc) / scale
-        per_axis = -0.5 * z**2 - jnp.log(scale) - _LOG_SQRT_2PI - jnp.log(x) - jnp.log1p(-x)
+        z = (y[None, :] - self.raw_loc) / scale
+        per_axis = (
+            -0.5 * z**2 - jnp.log(scale) - _LOG_SQRT_2PI - (jnp.log(x) + jnp.log1p(-x))[None, :]
+        )
         return _log_where(jnp.all(inside), jnp.sum(per_axis, axis=-1))
 
     def log_pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:

@@ -36,10 +36,12 @@ class FitResult(eqx.Module):
         skipped_steps: stochastic mode: steps whose gradient was not finite and were not applied.
         estimate: the integral estimated from the validation samples of the fitted distribution
             (an honest `Estimate`: these samples took no part in training).
-        relative_variance: variance of one weight f/q over I^2, on the validation samples.
+        relative_variance: variance of one weight f/q over I^2, on the validation samples;
+            `inf` when no validation sample had f != 0 (too few samples to judge).
         baseline_relative_variance: the same for the prior (plain Monte Carlo when uniform), on
             as many fresh prior samples.
-        variance_reduction: baseline_relative_variance / relative_variance.
+        variance_reduction: baseline_relative_variance / relative_variance (0 when the latter
+            is inf, inf when it is 0).
         efficiency: unweighting efficiency mean(w) / max(w) of the validation weights w = |f|/q
             (1 for a perfect sampler).
         num_evaluations: integrand evaluations spent on training (surveys or steps).
@@ -111,9 +113,18 @@ def _relative_variance(f_values: Array, log_pdf: Array) -> tuple[Array, Array, E
     signed = jnp.where(nonzero, jnp.sign(f_values) * weight, 0)
     estimate = from_contributions(signed)
     mean = jnp.mean(weight)
-    relative = jnp.var(weight, ddof=1) / mean**2
-    efficiency = mean / jnp.max(weight)
+    seen = mean > 0
+    # No sample saw f != 0: the spread is unknown, which is reported as infinite, not NaN.
+    relative = jnp.where(seen, jnp.var(weight, ddof=1) / jnp.where(seen, mean, 1) ** 2, jnp.inf)
+    efficiency = jnp.where(seen, mean / jnp.where(seen, jnp.max(weight), 1), 0)
     return relative, efficiency, estimate
+
+
+def _ratio_of_variances(baseline: Array, fitted: Array) -> Array:
+    # 0 when the fit's spread is unknown (inf), inf for a zero-variance fit; never NaN.
+    safe = jnp.where((fitted > 0) & jnp.isfinite(fitted), fitted, 1)
+    ratio = jnp.where(fitted > 0, baseline / safe, jnp.inf)
+    return jnp.where(jnp.isfinite(fitted), ratio, 0)
 
 
 def _dtype_of(tree) -> Any:
@@ -238,9 +249,9 @@ def fit(
         defensive=defensive,
         static=static,
     )
-    # One compiled program for the whole fit (rounds, starts, validation); under an outer
-    # `jit` this inner one is inlined.
-    return jax.jit(lambda params, key: _fit(params, key, **settings))(params0, key)
+    # One compiled program for the whole fit (rounds, starts, validation), cached on the
+    # integrand and the settings; under an outer `jit` it is inlined.
+    return _fit_jit(params0, key, **settings)
 
 
 def _fit(
@@ -336,11 +347,14 @@ def _fit(
         estimate=estimate,
         relative_variance=relative,
         baseline_relative_variance=baseline,
-        variance_reduction=baseline / relative,
+        variance_reduction=_ratio_of_variances(baseline, relative),
         efficiency=efficiency,
         num_evaluations=jnp.asarray(evaluations, dtype),
         num_validation_evaluations=jnp.asarray(2 * num_validation, dtype),
     )
+
+
+_fit_jit = eqx.filter_jit(_fit)
 
 
 def _survey(build, params, integrand, points, key, n, dtype):
@@ -457,7 +471,8 @@ def _stochastic(build, params0, integrand, loss_fn, points, key, n, dtype, *, op
     except ImportError as error:  # pragma: no cover - optax is a dependency
         raise ImportError("fit(mode='stochastic') needs optax (pip install optax).") from error
     optimizer = optax.adam(0.02) if optimizer is None else optimizer
-    state0 = optimizer.init(params0)
+    with jax.numpy_dtype_promotion("standard"):
+        state0 = optimizer.init(params0)
 
     def step(carry, step_key):
         params, state, skipped = carry
@@ -471,8 +486,11 @@ def _stochastic(build, params0, integrand, loss_fn, points, key, n, dtype, *, op
         finite = jnp.isfinite(value) & jnp.all(
             jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree.leaves(grads)])
         )
-        updates, new_state = optimizer.update(grads, state, params)
-        new_params = optax.apply_updates(params, updates)
+        # optax mixes its int32 step count with floats; keep it working under a user's strict
+        # dtype-promotion setting.
+        with jax.numpy_dtype_promotion("standard"):
+            updates, new_state = optimizer.update(grads, state, params)
+            new_params = optax.apply_updates(params, updates)
         params = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_params, params)
         state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_state, state)
         return (params, state, skipped + (~finite).astype(jnp.int32)), value
