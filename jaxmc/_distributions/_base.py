@@ -48,10 +48,7 @@ class AbstractDistribution(eqx.Module):
         Parametric families of `jaxmc.learn` override it with a log-space computation that
         neither underflows nor overflows in float32.
         """
-        density = self.pdf(x)
-        positive = density > 0
-        safe = jnp.where(positive, density, jnp.ones_like(density))
-        return jnp.where(positive, jnp.log(safe), jnp.full_like(density, -jnp.inf))
+        return safe_log(self.pdf(x))
 
     def sample_and_pdf(self, u: Float[Array, " dimension"]) -> tuple[Array, Float[Array, ""]]:
         """One sample from uniforms `u` (shape `(dimension,)`) and its density `pdf(sample)`."""
@@ -84,6 +81,13 @@ def check_uniforms(u: Array, dimension: int, name: str) -> None:
         raise ValueError(
             f"{name}.sample expects uniforms of shape ({dimension},), got {jnp.shape(u)}."
         )
+
+
+def safe_log(value: Array) -> Array:
+    """log(value) where value > 0, else -inf; gradients stay finite (no log(0) in the graph)."""
+    positive = value > 0
+    safe = jnp.where(positive, value, jnp.ones_like(value))
+    return jnp.where(positive, jnp.log(safe), jnp.full_like(value, -jnp.inf))
 
 
 def safe_divide(numerator: Array, denominator: Array) -> Array:

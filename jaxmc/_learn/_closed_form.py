@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
+from .._distributions._base import safe_log
 from ._families import (
     PiecewiseGrid,
     TruncatedNormalMixture,
@@ -18,13 +19,7 @@ from ._families import (
     _logit,
     _unbounded,
 )
-from ._losses import _safe_log
-
-
-def _survey_weights(f_values: Array, sampling_pdf: Array) -> Array:
-    f_values = jnp.abs(f_values)
-    positive = (f_values > 0) & (sampling_pdf > 0)
-    return jnp.where(positive, f_values / jnp.where(positive, sampling_pdf, 1), 0)
+from ._losses import importance_weights
 
 
 def rebin(
@@ -55,7 +50,7 @@ def rebin(
     f_abs = jnp.abs(f_values)
     nonzero = (f_abs > 0) & jnp.isfinite(log_q)
     log_term = (
-        2 * _safe_log(f_abs)[:, None] + log_qj - log_q[:, None] - _safe_log(sampling_pdf)[:, None]
+        2 * safe_log(f_abs)[:, None] + log_qj - log_q[:, None] - safe_log(sampling_pdf)[:, None]
     )
     term = jnp.where(nonzero[:, None], jnp.exp(jnp.where(nonzero[:, None], log_term, 0)), 0)
     one_hot = jax.nn.one_hot(index, bins, dtype=term.dtype)  # (n, d, bins)
@@ -84,7 +79,10 @@ def em_step(mixture, x: Array, f_values: Array, sampling_pdf: Array, *, floor: f
     approximation r (3 - r^2) / (1 - r^2). A component that receives no weight keeps its
     location and shape; weights are floored at `floor / K`. Shapes: x `(n, d)` or `(n, 3)`.
     """
-    weight = _survey_weights(f_values, sampling_pdf)
+    # A sample the survey density cannot produce (p <= 0) carries no weight.
+    weight = jnp.where(
+        sampling_pdf > 0, importance_weights(jnp.abs(f_values), safe_log(sampling_pdf)), 0
+    )
     resp = _responsibilities(mixture, x) * weight[:, None]  # (n, K)
     mass = jnp.sum(resp, axis=0)  # (K,)
     has_mass = mass > jnp.finfo(mass.dtype).tiny * 1e6

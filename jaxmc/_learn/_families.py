@@ -7,6 +7,7 @@ are computed in log space (`log_pdf`) so that neither a float32 normaliser nor a
 many dimensions underflows; `pdf` is `exp(log_pdf)`.
 """
 
+import abc
 import math
 from typing import ClassVar, final
 
@@ -63,12 +64,91 @@ def _check_scales(min_scale: float, max_scale: float, name: str) -> None:
         raise ValueError(f"{name}: need 0 < min_scale < max_scale, got {min_scale}, {max_scale}.")
 
 
+class _LogDensity(AbstractDistribution):
+    """A distribution defined by its log density; `pdf` is `exp(log_pdf)`."""
+
+    @abc.abstractmethod
+    def log_pdf(self, x: Array) -> Float[Array, ""]:
+        """log q(x) with respect to `measure`; `-inf` outside the support."""
+
+    def pdf(self, x: Array) -> Float[Array, ""]:
+        """q(x) with respect to `measure`, `exp(log_pdf(x))`; 0 outside the support."""
+        return jnp.exp(self.log_pdf(x))
+
+
+class _Mixture(_LogDensity):
+    """Mixture over components with weights `softmax(logits)`, combined by `logsumexp`."""
+
+    logits: eqx.AbstractVar[Float[Array, " K"]]
+
+    @abc.abstractmethod
+    def component_log_pdf(self, x: Array) -> Float[Array, " K"]:
+        """log of each component's normalised density at `x`, shape `(K,)`."""
+
+    def _in_support(self, x: Array) -> Array:
+        return jnp.asarray(True)
+
+    @property
+    def weights(self) -> Float[Array, " K"]:
+        """Component probabilities."""
+        return jax.nn.softmax(self.logits)
+
+    def log_pdf(self, x: Array) -> Float[Array, ""]:
+        """log q(x) with respect to `measure`; `-inf` outside the support."""
+        value = jax.nn.logsumexp(jax.nn.log_softmax(self.logits) + self.component_log_pdf(x))
+        return _log_where(self._in_support(x), value)
+
+
+class _CubeMixture(_Mixture):
+    """Diagonal mixture on the unit cube: logits `(K,)`, raw locations and scales `(K, d)`."""
+
+    logits: Float[Array, " K"]
+    raw_loc: Float[Array, "K d"]
+    raw_scale: Float[Array, "K d"]
+    min_scale: float = eqx.field(static=True)
+    max_scale: float = eqx.field(static=True)
+    measure: ClassVar[str] = "lebesgue"
+
+    def _set_fields(self, logits, raw_loc, raw_scale, min_scale: float, max_scale: float):
+        name = type(self).__name__
+        _check_scales(min_scale, max_scale, name)
+        logits = as_float_array(logits, f"{name} logits")
+        raw_loc = as_float_array(raw_loc, f"{name} raw_loc", logits.dtype)
+        raw_scale = as_float_array(raw_scale, f"{name} raw_scale", logits.dtype)
+        if logits.ndim != 1 or raw_loc.ndim != 2 or raw_loc.shape[0] != logits.shape[0]:
+            raise ValueError(
+                f"{name}: need logits (K,) and raw_loc (K, d), got {logits.shape}, {raw_loc.shape}."
+            )
+        if raw_scale.shape != raw_loc.shape:
+            raise ValueError(
+                f"{name}: raw_scale must have shape {raw_loc.shape}, got {raw_scale.shape}."
+            )
+        self.logits, self.raw_loc, self.raw_scale = logits, raw_loc, raw_scale
+        self.min_scale, self.max_scale = float(min_scale), float(max_scale)
+
+    @property
+    def dimension(self) -> int:
+        """Uniforms per sample: d (static)."""
+        return self.raw_loc.shape[1]
+
+    @property
+    def scale(self) -> Float[Array, "K d"]:
+        """Component scales in (min_scale, max_scale)."""
+        return _bounded(self.raw_scale, self.min_scale, self.max_scale)
+
+    def _pick(self, u: Array) -> tuple[Array, Array]:
+        """The component `u[0]` selects, and `u` with `u[0]` remapped to [0, 1) for reuse."""
+        check_uniforms(u, self.dimension, type(self).__name__)
+        index, reused = sample_reuse_from_weights(self.weights, u[0])
+        return index, u.at[0].set(reused)
+
+
 # --------------------------------------------------------------------------------------------
 # Separable piecewise-constant grid (VEGAS-like).
 
 
 @final
-class PiecewiseGrid(AbstractDistribution):
+class PiecewiseGrid(_LogDensity):
     """Separable piecewise-constant density on [0, 1)^d: a histogram of equal bins per axis.
 
     `q(x) = prod_j bins * m_j[floor(bins * x_j)]` with bin masses `m_j = softmax(logits[j])`
@@ -129,10 +209,6 @@ class PiecewiseGrid(AbstractDistribution):
         value = jnp.sum(chosen) + self.dimension * jnp.log(jnp.asarray(self.bins, x.dtype))
         return _log_where(_inside_unit_cube(x), value)
 
-    def pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
-        """q(x) per unit volume; 0 outside [0, 1)^d."""
-        return jnp.exp(self.log_pdf(x))
-
     def cdf(self, x: Float[Array, " d"]) -> Float[Array, " d"]:
         """The marginal CDF of each axis at `x_j`, shape `(d,)`: the uniforms that give `x`."""
         masses = self.masses
@@ -170,7 +246,7 @@ def _truncated_normal_quantile(u: Array, a: Array, b: Array) -> Array:
 
 
 @final
-class TruncatedNormalMixture(AbstractDistribution):
+class TruncatedNormalMixture(_CubeMixture):
     """Mixture of diagonal normals truncated to [0, 1)^d (Lebesgue measure).
 
     Component k has weight `softmax(logits)[k]`, location `sigmoid(raw_loc[k])` (always inside
@@ -190,19 +266,8 @@ class TruncatedNormalMixture(AbstractDistribution):
         min_scale, max_scale: static scale bounds (defaults 1e-3 and 1).
     """
 
-    logits: Float[Array, " K"]
-    raw_loc: Float[Array, "K d"]
-    raw_scale: Float[Array, "K d"]
-    min_scale: float = eqx.field(static=True)
-    max_scale: float = eqx.field(static=True)
-    measure: ClassVar[str] = "lebesgue"
-
     def __init__(self, logits, raw_loc, raw_scale, min_scale: float = 1e-3, max_scale: float = 1.0):
-        _check_scales(min_scale, max_scale, "TruncatedNormalMixture")
-        self.logits, self.raw_loc, self.raw_scale = _mixture_fields(
-            "TruncatedNormalMixture", logits, raw_loc, raw_scale
-        )
-        self.min_scale, self.max_scale = float(min_scale), float(max_scale)
+        self._set_fields(logits, raw_loc, raw_scale, min_scale, max_scale)
 
     @classmethod
     def from_moments(
@@ -236,24 +301,9 @@ class TruncatedNormalMixture(AbstractDistribution):
         )
 
     @property
-    def dimension(self) -> int:
-        """Uniforms per sample: d (static)."""
-        return self.raw_loc.shape[1]
-
-    @property
-    def weights(self) -> Float[Array, " K"]:
-        """Component probabilities."""
-        return jax.nn.softmax(self.logits)
-
-    @property
     def loc(self) -> Float[Array, "K d"]:
         """Component locations in (0, 1)^d."""
         return jax.nn.sigmoid(self.raw_loc)
-
-    @property
-    def scale(self) -> Float[Array, "K d"]:
-        """Component scales in (min_scale, max_scale)."""
-        return _bounded(self.raw_scale, self.min_scale, self.max_scale)
 
     def _bounds(self):
         loc, scale = self.loc, self.scale
@@ -261,10 +311,9 @@ class TruncatedNormalMixture(AbstractDistribution):
 
     def sample(self, u: Float[Array, " d"]) -> Float[Array, " d"]:
         """A point `(d,)` of [0, 1)^d."""
-        check_uniforms(u, self.dimension, "TruncatedNormalMixture")
-        index, reused = sample_reuse_from_weights(self.weights, u[0])
+        index, u = self._pick(u)
         loc, scale, a, b = (array[index] for array in self._bounds())
-        z = _truncated_normal_quantile(u.at[0].set(reused), a, b)
+        z = _truncated_normal_quantile(u, a, b)
         return jnp.clip(loc + scale * z, 0, _one_below(u.dtype))
 
     def component_log_pdf(self, x: Float[Array, " d"]) -> Float[Array, " K"]:
@@ -276,18 +325,12 @@ class TruncatedNormalMixture(AbstractDistribution):
         )
         return jnp.sum(per_axis, axis=-1)
 
-    def log_pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
-        """log q(x) (Lebesgue); `-inf` outside [0, 1)^d."""
-        value = jax.nn.logsumexp(jax.nn.log_softmax(self.logits) + self.component_log_pdf(x))
-        return _log_where(_inside_unit_cube(x), value)
-
-    def pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
-        """q(x) per unit volume; 0 outside [0, 1)^d."""
-        return jnp.exp(self.log_pdf(x))
+    def _in_support(self, x: Array) -> Array:
+        return _inside_unit_cube(x)
 
 
 @final
-class LogitNormalMixture(AbstractDistribution):
+class LogitNormalMixture(_CubeMixture):
     """Mixture of diagonal logit-normals on (0, 1)^d (Lebesgue measure).
 
     x = sigmoid(y) with y ~ N(mu_k, diag(s_k^2)) in component k (weight `softmax(logits)[k]`,
@@ -301,19 +344,8 @@ class LogitNormalMixture(AbstractDistribution):
         min_scale, max_scale: static logit-space scale bounds (defaults 0.01 and 5).
     """
 
-    logits: Float[Array, " K"]
-    raw_loc: Float[Array, "K d"]
-    raw_scale: Float[Array, "K d"]
-    min_scale: float = eqx.field(static=True)
-    max_scale: float = eqx.field(static=True)
-    measure: ClassVar[str] = "lebesgue"
-
     def __init__(self, logits, raw_loc, raw_scale, min_scale: float = 0.01, max_scale: float = 5.0):
-        _check_scales(min_scale, max_scale, "LogitNormalMixture")
-        self.logits, self.raw_loc, self.raw_scale = _mixture_fields(
-            "LogitNormalMixture", logits, raw_loc, raw_scale
-        )
-        self.min_scale, self.max_scale = float(min_scale), float(max_scale)
+        self._set_fields(logits, raw_loc, raw_scale, min_scale, max_scale)
 
     @classmethod
     def init(
@@ -329,26 +361,10 @@ class LogitNormalMixture(AbstractDistribution):
             **bounds,
         )
 
-    @property
-    def dimension(self) -> int:
-        """Uniforms per sample: d (static)."""
-        return self.raw_loc.shape[1]
-
-    @property
-    def weights(self) -> Float[Array, " K"]:
-        """Component probabilities."""
-        return jax.nn.softmax(self.logits)
-
-    @property
-    def scale(self) -> Float[Array, "K d"]:
-        """Logit-space scales in (min_scale, max_scale)."""
-        return _bounded(self.raw_scale, self.min_scale, self.max_scale)
-
     def sample(self, u: Float[Array, " d"]) -> Float[Array, " d"]:
         """A point `(d,)` of (0, 1)^d."""
-        check_uniforms(u, self.dimension, "LogitNormalMixture")
-        index, reused = sample_reuse_from_weights(self.weights, u[0])
-        u = jnp.clip(u.at[0].set(reused), jnp.finfo(u.dtype).tiny, _one_below(u.dtype))
+        index, u = self._pick(u)
+        u = jnp.clip(u, jnp.finfo(u.dtype).tiny, _one_below(u.dtype))
         y = self.raw_loc[index] + self.scale[index] * ndtri(u)
         return jnp.clip(jax.nn.sigmoid(y), 0, _one_below(u.dtype))
 
@@ -364,29 +380,6 @@ class LogitNormalMixture(AbstractDistribution):
         )
         return _log_where(jnp.all(inside), jnp.sum(per_axis, axis=-1))
 
-    def log_pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
-        """log q(x) (Lebesgue); `-inf` outside (0, 1)^d."""
-        return jax.nn.logsumexp(jax.nn.log_softmax(self.logits) + self.component_log_pdf(x))
-
-    def pdf(self, x: Float[Array, " d"]) -> Float[Array, ""]:
-        """q(x) per unit volume; 0 outside (0, 1)^d."""
-        return jnp.exp(self.log_pdf(x))
-
-
-def _mixture_fields(name: str, logits, raw_loc, raw_scale):
-    logits = as_float_array(logits, f"{name} logits")
-    raw_loc = as_float_array(raw_loc, f"{name} raw_loc", logits.dtype)
-    raw_scale = as_float_array(raw_scale, f"{name} raw_scale", logits.dtype)
-    if logits.ndim != 1 or raw_loc.ndim != 2 or raw_loc.shape[0] != logits.shape[0]:
-        raise ValueError(
-            f"{name}: need logits (K,) and raw_loc (K, d), got {logits.shape}, {raw_loc.shape}."
-        )
-    if raw_scale.shape != raw_loc.shape:
-        raise ValueError(
-            f"{name}: raw_scale must have shape {raw_loc.shape}, got {raw_scale.shape}."
-        )
-    return logits, raw_loc, raw_scale
-
 
 # --------------------------------------------------------------------------------------------
 # Directions.
@@ -399,7 +392,7 @@ def _log_vmf_normaliser(kappa: Array) -> Array:
 
 
 @final
-class VonMisesFisherMixture(AbstractDistribution):
+class VonMisesFisherMixture(_Mixture):
     """Mixture of von Mises-Fisher lobes on the unit sphere (solid-angle measure).
 
     Lobe k has weight `softmax(logits)[k]`, mean direction `raw_mean[k] / |raw_mean[k]|` and
@@ -473,11 +466,6 @@ class VonMisesFisherMixture(AbstractDistribution):
         )
 
     @property
-    def weights(self) -> Float[Array, " K"]:
-        """Lobe probabilities."""
-        return jax.nn.softmax(self.logits)
-
-    @property
     def mean(self) -> Float[Array, "K 3"]:
         """Unit mean directions."""
         norm = jnp.linalg.norm(self.raw_mean, axis=-1, keepdims=True)
@@ -506,14 +494,6 @@ class VonMisesFisherMixture(AbstractDistribution):
         kappa = self.kappa
         return _log_vmf_normaliser(kappa) + kappa * (self.mean @ x - 1)
 
-    def log_pdf(self, x: Float[Array, " 3"]) -> Float[Array, ""]:
-        """log q(x) per unit solid angle."""
-        return jax.nn.logsumexp(jax.nn.log_softmax(self.logits) + self.component_log_pdf(x))
-
-    def pdf(self, x: Float[Array, " 3"]) -> Float[Array, ""]:
-        """q(x) per unit solid angle."""
-        return jnp.exp(self.log_pdf(x))
-
 
 # --------------------------------------------------------------------------------------------
 # The defensive mixture.
@@ -537,7 +517,7 @@ def default_prior(family: AbstractDistribution) -> AbstractDistribution:
 
 
 @final
-class Defensive(AbstractDistribution):
+class Defensive(_LogDensity):
     """The defensive mixture `(1 - weight) q(x) + weight p0(x)` of a family and a prior.
 
     Hesterberg's defensive importance sampling: whatever the fitted `family` does, the weight
@@ -608,7 +588,3 @@ class Defensive(AbstractDistribution):
             math.log1p(-self.weight) + self.family.log_pdf(x),
             math.log(self.weight) + self.prior.log_pdf(x),
         )
-
-    def pdf(self, x: Array) -> Float[Array, ""]:
-        """The mixture density with respect to `measure`."""
-        return jnp.exp(self.log_pdf(x))

@@ -11,9 +11,10 @@ from jaxtyping import Array
 
 from .._distributions._base import AbstractDistribution
 from .._estimators._estimate import Estimate, from_contributions
+from .._points._common import check_key
 from ._closed_form import closed_form_update
 from ._families import Defensive
-from ._losses import _safe_log, resolve_loss
+from ._losses import importance_weights, resolve_loss
 
 MODES = ("deterministic", "stochastic", "closed_form")
 
@@ -80,19 +81,15 @@ def _evaluate(integrand: Callable, x: Array) -> Array:
 
 
 def _rbg_key(key) -> Array:
-    """An `rbg` key derived from any JAX key (typed of any implementation, or legacy uint32).
+    """An `rbg` key derived from a key that passed `check_key` (typed, or legacy uint32).
 
     XLA's RngBitGenerator compiles in about a tenth of threefry's time on CPU (0.11 s vs
     0.63 s for 8192 x 4 uniforms), and compile time is most of a small fit's wall time.
     """
-    if not _is_typed(key):
-        key = jax.random.wrap_key_data(jnp.asarray(key, jnp.uint32))
+    if not jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        key = jax.random.wrap_key_data(key)
     words = jax.random.key_data(jax.random.split(key, 2)).reshape(-1)[:4]
     return jax.random.wrap_key_data(words, impl="rbg")
-
-
-def _is_typed(key) -> bool:
-    return jnp.issubdtype(getattr(key, "dtype", None), jax.dtypes.prng_key)
 
 
 def _iid_uniform(key, n: int, dimension: int, *, dtype):
@@ -106,12 +103,8 @@ def _draw(model: AbstractDistribution, points: Callable, key, n: int, dtype):
 
 
 def _relative_variance(f_values: Array, log_pdf: Array) -> tuple[Array, Array, Estimate]:
-    f_abs = jnp.abs(f_values)
-    nonzero = f_abs > 0
-    log_w = jnp.where(nonzero, _safe_log(f_abs) - log_pdf, -jnp.inf)
-    weight = jnp.where(nonzero, jnp.exp(jnp.where(nonzero, log_w, 0)), 0)
-    signed = jnp.where(nonzero, jnp.sign(f_values) * weight, 0)
-    estimate = from_contributions(signed)
+    weight = importance_weights(jnp.abs(f_values), log_pdf)
+    estimate = from_contributions(jnp.sign(f_values) * weight)
     mean = jnp.mean(weight)
     seen = mean > 0
     # No sample saw f != 0: the spread is unknown, which is reported as infinite, not NaN.
@@ -216,13 +209,16 @@ def fit(
             raise ValueError(f"fit: {name} must be a positive integer, got {value}.")
     if num_samples < 2:
         raise ValueError("fit: num_samples must be at least 2.")
-    if not _is_typed(key) and (getattr(key, "dtype", None) != jnp.uint32 or jnp.shape(key) != (2,)):
-        raise TypeError(f"fit: key must be a JAX key such as jax.random.key(seed), got {key!r}.")
+    key = check_key(key)
     loss_fn = resolve_loss(loss)
     # `jax.random.uniform` on an rbg key, not `points.independent`: with XLA's classic CPU
     # emitters (jaxmc/_xla.py) the fused integer hash of `independent` feeding a Defensive
     # sampler took minutes to compile.
     points = _iid_uniform if points is None else points
+    if closed_form_steps is None:
+        closed_form_steps = 5 if mode == "closed_form" else 0
+    if mode == "closed_form" and closed_form_steps < 1:
+        raise ValueError("fit: closed_form mode needs closed_form_steps >= 1.")
     num_validation = num_samples if num_validation is None else int(num_validation)
     if num_validation < 2:
         raise ValueError("fit: num_validation must be at least 2.")
@@ -281,54 +277,22 @@ def _fit(
         return Defensive(eqx.combine(params, static), prior_model, defensive)
 
     train_key, validation_key = jax.random.split(_rbg_key(key))
+    common = (build, params0, integrand, loss_fn, points, train_key, num_samples, dtype)
     if mode == "deterministic":
         trained = _deterministic(
-            build,
-            params0,
-            integrand,
-            loss_fn,
-            points,
-            train_key,
-            num_samples,
-            dtype,
+            *common,
             rounds=rounds,
             starts=starts,
             start_noise=start_noise,
             solver=solver,
             max_steps=max_steps,
-            closed_form_steps=closed_form_steps or 0,
+            closed_form_steps=closed_form_steps,
             static=static,
         )
     elif mode == "stochastic":
-        trained = _stochastic(
-            build,
-            params0,
-            integrand,
-            loss_fn,
-            points,
-            train_key,
-            num_samples,
-            dtype,
-            optimizer=optimizer,
-            num_steps=num_steps,
-        )
+        trained = _stochastic(*common, optimizer=optimizer, num_steps=num_steps)
     else:
-        steps = 5 if closed_form_steps is None else closed_form_steps
-        if steps < 1:
-            raise ValueError("fit: closed_form mode needs closed_form_steps >= 1.")
-        trained = _closed_form(
-            build,
-            params0,
-            integrand,
-            loss_fn,
-            points,
-            train_key,
-            num_samples,
-            dtype,
-            rounds=rounds,
-            steps=steps,
-            static=static,
-        )
+        trained = _closed_form(*common, rounds=rounds, steps=closed_form_steps, static=static)
     params, history, initial, steps_taken, success, skipped, evaluations = trained
     model = build(params)
 

@@ -18,10 +18,14 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._distributions._base import safe_log
 
-def _safe_log(value: Array) -> Array:
-    positive = value > 0
-    return jnp.where(positive, jnp.log(jnp.where(positive, value, 1)), -jnp.inf)
+
+def importance_weights(f_abs: Array, log_p: Array) -> Array:
+    """|f| / p from log p, exactly 0 where f = 0 (finite gradients); shape of `f_abs`."""
+    nonzero = f_abs > 0
+    log_w = jnp.where(nonzero, safe_log(f_abs) - jnp.where(nonzero, log_p, 0), 0)
+    return jnp.where(nonzero, jnp.exp(log_w), 0)
 
 
 def _prepare(model, f_values, x, sampling_pdf):
@@ -35,11 +39,10 @@ def _prepare(model, f_values, x, sampling_pdf):
         )
     log_q = jax.vmap(model.log_pdf)(x)
     nonzero = f_values > 0
-    log_f = _safe_log(f_values)
-    log_p = _safe_log(sampling_pdf)
+    log_f = safe_log(f_values)
+    log_p = safe_log(sampling_pdf)
     # Importance weights of the survey, f / p (0 where f = 0); their mean estimates I.
-    survey_weight = jnp.where(nonzero, jnp.exp(jnp.where(nonzero, log_f - log_p, 0)), 0)
-    return nonzero, log_f, log_p, log_q, survey_weight
+    return nonzero, log_f, log_p, log_q, importance_weights(f_values, log_p)
 
 
 def _ratio(nonzero, log_numerator):
