@@ -23,12 +23,14 @@ from ._estimators._contribution import (
 from ._estimators._contribution import checked as checked_contribution
 from ._estimators._estimate import (
     Estimate,
+    _combine,
     _power_of_two_scale,
     combine,
     empty_estimate,
     from_contributions,
     from_replicates,
 )
+from ._sharding import all_true, device_map, gather, resolve_mesh
 
 # Scalar contributions per chunk by default (fastest on CPU, benchmarks/bench_integrate.py);
 # divided by the number of output channels so the chunk's memory stays about the same.
@@ -92,10 +94,12 @@ def integrate(
     rtol: float = 0.0,
     min_samples: int | None = None,
     checks: bool = False,
+    mesh: Any = None,
 ) -> Estimate:
     """Monte Carlo estimate of an integral, streamed in chunks with `lax.scan` (bounded memory).
 
     Three ways to say what is integrated:
+
     - `integrand(u)` on the unit cube [0,1)^`dimension` (Lebesgue measure), or a `Contribution`
       from `jaxmc.estimators` (its own dimension; any composition of estimators);
     - `integrand(x)` with `distribution=`: importance sampling f(x)/p(x) over the distribution's
@@ -116,6 +120,14 @@ def integrate(
     The function is traceable: wrap it in `jax.jit` (with the integrand fixed) to reuse the
     compiled program; `key` may be traced.
 
+    With `mesh`, every replicate's index range [0, num_samples / num_replicates) is cut into one
+    contiguous block per device (`jax.shard_map`); each device streams its block of the *same*
+    global sequence (counter-based iid hashes and Sobol'/Halton start indices are functions of
+    the index, not of the device), and the per-device estimates are all-gathered and merged
+    with `combine` in device order. The result, replicated on every device (and every process
+    of a multi-host run), equals the one-device result up to floating-point reassociation; with
+    a tolerance the stopping rule reads the merged estimate, so all devices stop together.
+
     Args:
         integrand: see above; output shape `(*channels)`, floating point.
         num_samples: total contributions (all replicates together); for replicates it must be a
@@ -129,13 +141,19 @@ def integrate(
         num_replicates: independent randomisations (RQMC); default 1 for iid points, 16 otherwise.
         chunk_size: contributions evaluated at once (all replicates together), bounds memory;
             default 2^18 divided by the number of output channels (at least 1024).
-        atol, rtol: optional stopping tolerance on the standard error.
+        atol: absolute stopping tolerance on the standard error (0: none).
+        rtol: relative stopping tolerance on the standard error, times |mean| (0: none).
         min_samples: contributions per replicate before the tolerance may stop the stream
             (default: one chunk).
         checks: opt-in run-time checks (`equinox.error_if`, raised as a `RuntimeError`): `u`
             outside [0, 1)^d or not finite (`jaxmc.estimators.checked`) and, with a
             `distribution`, a negative, NaN or infinite pdf. Off by default: the unchecked
             stream counts bad contributions in `num_invalid` instead.
+        mesh: devices to split the stream over: None (default: the default device), `"all"`
+            (`jax.devices()`: every local device, or every device of every process after
+            `jax.distributed.initialize`), `"local"`, a sequence of devices, or a
+            `jax.sharding.Mesh` (all its axes together). Needs at least one sample per
+            replicate per device.
 
     Returns:
         An `Estimate`; for replicates, `count` is the number of replicates and `num_samples`
@@ -145,6 +163,7 @@ def integrate(
     from ._points._common import check_key
 
     key = check_key(key)
+    mesh = resolve_mesh(mesh)
     if not jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         # A legacy raw key: typed from here on, so `split` works for every implementation. Its
         # words are unchanged, and the point sets hash the same words either way.
@@ -218,11 +237,20 @@ def integrate(
         )
         channel_count = max(1, int(np.prod(output.shape)))
         chunk_size = max(1024, DEFAULT_CHUNK_SIZE // channel_count)
-    per_chunk = min(max(chunk_size // replicates, 1), per_replicate)
+    devices = 1 if mesh is None else mesh.size
+    if per_replicate < devices:
+        raise ValueError(
+            f"{per_replicate} samples per replicate cannot be split over {devices} devices"
+        )
+    # Each device streams one contiguous block of every replicate's index range; the few
+    # indices past devices * block are evaluated once, after the blocks are merged.
+    block = per_replicate // devices
+    leftover = per_replicate - devices * block
+    per_chunk = min(max(chunk_size // replicates, 1), block)
     # A small robust pilot chunk first gives the fast path its shift and scale.
-    pilot = min(PILOT_SIZE, per_replicate)
-    num_full_chunks = (per_replicate - pilot) // per_chunk
-    remainder = per_replicate - pilot - num_full_chunks * per_chunk
+    pilot = min(PILOT_SIZE, block)
+    num_full_chunks = (block - pilot) // per_chunk
+    remainder = block - pilot - num_full_chunks * per_chunk
     dimension = contribution.dimension
     options = {"total": per_replicate} if finite_design else {}
     replicate_keys = jax.random.split(key, replicates) if replicates > 1 else key[None]
@@ -244,18 +272,13 @@ def integrate(
             values_at(start, size)
         )
 
-    def chunk_start(chunk_index):
-        # uint32 indices: Sobol streams reach 2^32 points, past int32's range.
-        return jnp.uint32(pilot) + chunk_index.astype(jnp.uint32) * jnp.uint32(per_chunk)
-
-    def fast_chunk(accumulator: _Accumulator, chunk_index) -> tuple[Estimate, Array]:
+    def fast_chunk(accumulator: _Accumulator, start) -> tuple[Estimate, Array]:
         """One chunk as a single fused pass of shifted, scaled sums (what a hand-written loop does).
 
         Shifted by the running mean and scaled by a power of two near the running deviation, so
         float32 neither cancels nor overflows; returns the chunk's estimate and whether it was
         trustworthy (finite sums, no invalid contribution).
         """
-        start = chunk_start(chunk_index)
         running = accumulator.estimate
         shift = running.mean
         scale = _power_of_two_scale(running.standard_deviation)
@@ -288,9 +311,10 @@ def integrate(
         raise ValueError(f"the integrand must return floating-point values, got {dtype}")
     empty = jax.vmap(lambda _: empty_estimate(channels, dtype))(jnp.arange(replicates))
     start_state = _Accumulator(empty, jnp.zeros((replicates,) + channels, dtype))
+    minimum = per_chunk if min_samples is None else max(int(min_samples), 1)
 
-    def finalize(accumulator: _Accumulator) -> Estimate:
-        per = accumulator.estimate
+    def finalize(per: Estimate) -> Estimate:
+        """The answer from per-replicate estimates (leading axis: replicates)."""
         if independent:
             merged = jax.tree.map(lambda leaf: leaf[0], per)
             for r in range(1, replicates):
@@ -298,75 +322,117 @@ def integrate(
             return merged
         return from_replicates(per)
 
-    def robust_advance(accumulator, chunk_index):
-        return jax.vmap(_merge)(accumulator, robust_chunk(chunk_start(chunk_index), per_chunk))
+    def stream(offset, merged_view, everywhere) -> tuple[_Accumulator, Array | bool]:
+        """Per-replicate accumulator of indices [offset, offset + block), and whether the block
+        ran to its end (False when a tolerance stopped it).
 
-    def fast_advance(state, chunk_index):
-        accumulator, ok = state
-        chunk, chunk_ok = fast_chunk(accumulator, chunk_index)
-        return jax.vmap(_merge)(accumulator, chunk), ok & chunk_ok
+        `merged_view(accumulator)` is the estimate of all devices together (the stopping rule
+        looks at it) and `everywhere(flag)` whether a flag holds on every device (the fallback
+        to the robust pass is taken by all devices or none); both are trivial on one device.
+        """
 
-    def tail(accumulator):
-        if not remainder:
-            return accumulator
-        start = jnp.uint32(pilot + num_full_chunks * per_chunk)
-        return jax.vmap(_merge)(accumulator, robust_chunk(start, remainder))
+        def chunk_start(chunk_index):
+            # uint32 indices: Sobol streams reach 2^32 points, past int32's range.
+            return (
+                offset + jnp.uint32(pilot) + chunk_index.astype(jnp.uint32) * jnp.uint32(per_chunk)
+            )
 
-    pilot_state = jax.vmap(_merge)(start_state, robust_chunk(jnp.uint32(0), pilot))
+        def robust_advance(accumulator, chunk_index):
+            return jax.vmap(_merge)(accumulator, robust_chunk(chunk_start(chunk_index), per_chunk))
 
-    # The pilot always takes the robust path (nothing to shift or scale by yet); the chunks
-    # take the fast path. If any fast chunk met a NaN, an inf or an overflow, the whole stream is
-    # recomputed robustly (counting invalid contributions), so the rare odd case costs a second
-    # pass instead of every chunk paying for a branch (a `cond` per chunk cost ~20% here).
-    if not use_tolerance and num_full_chunks == 0:
-        # The pilot (and a short tail) is the whole stream: no loop, no fast path and no
-        # fallback to compile (about half the compile time of a small budget).
-        return finalize(tail(pilot_state))
-    if not use_tolerance:
-        fast_final, ok = jax.lax.fori_loop(
-            0, num_full_chunks, lambda i, state: fast_advance(state, i), (pilot_state, True)
+        def fast_advance(state, chunk_index):
+            accumulator, ok = state
+            chunk, chunk_ok = fast_chunk(accumulator, chunk_start(chunk_index))
+            return jax.vmap(_merge)(accumulator, chunk), ok & chunk_ok
+
+        def tail(accumulator):
+            if not remainder:
+                return accumulator
+            start = offset + jnp.uint32(pilot + num_full_chunks * per_chunk)
+            return jax.vmap(_merge)(accumulator, robust_chunk(start, remainder))
+
+        pilot_state = jax.vmap(_merge)(start_state, robust_chunk(offset, pilot))
+
+        # The pilot always takes the robust path (nothing to shift or scale by yet); the chunks
+        # take the fast path. If any fast chunk met a NaN, an inf or an overflow, the whole
+        # stream is recomputed robustly (counting invalid contributions), so the rare odd case
+        # costs a second pass instead of every chunk paying for a branch (a `cond` per chunk
+        # cost ~20% here).
+        if not use_tolerance and num_full_chunks == 0:
+            # The pilot (and a short tail) is the whole stream: no loop, no fast path and no
+            # fallback to compile (about half the compile time of a small budget).
+            return tail(pilot_state), True
+        if not use_tolerance:
+            fast_final, ok = jax.lax.fori_loop(
+                0, num_full_chunks, lambda i, state: fast_advance(state, i), (pilot_state, True)
+            )
+            final = jax.lax.cond(
+                everywhere(ok),
+                lambda: fast_final,
+                lambda: jax.lax.fori_loop(
+                    0, num_full_chunks, lambda i, a: robust_advance(a, i), pilot_state
+                ),
+            )
+            return tail(final), True
+
+        def reached(accumulator):
+            merged = merged_view(accumulator)
+            current = finalize(merged)
+            limit = jnp.maximum(atol, rtol * jnp.abs(current.mean))
+            return jnp.all(current.standard_error <= limit) & (merged.count[0] >= minimum)
+
+        def run_until_tolerance(advance_fn, state):
+            def not_done(carry):
+                chunk_index, state = carry
+                return (chunk_index < num_full_chunks) & ~reached(state[0]) & state[1]
+
+            def body(carry):
+                chunk_index, state = carry
+                return chunk_index + 1, advance_fn(state, chunk_index)
+
+            return jax.lax.while_loop(not_done, body, (jnp.asarray(0), state))
+
+        chunks_done, (fast_final, ok) = run_until_tolerance(
+            fast_advance, (pilot_state, jnp.asarray(True))
         )
-        final = jax.lax.cond(
-            ok,
-            lambda: fast_final,
-            lambda: jax.lax.fori_loop(
-                0, num_full_chunks, lambda i, a: robust_advance(a, i), pilot_state
-            ),
+
+        def robust_rerun():
+            done, (accumulator, _) = run_until_tolerance(
+                lambda state, i: (robust_advance(state[0], i), state[1]),
+                (pilot_state, jnp.asarray(True)),
+            )
+            return done, accumulator
+
+        chunks_done, final = jax.lax.cond(
+            everywhere(ok), lambda: (chunks_done, fast_final), robust_rerun
         )
-        return finalize(tail(final))
+        # The partial last chunk only runs if the full chunks ended without reaching the
+        # tolerance.
+        stopped = (chunks_done < num_full_chunks) | reached(final)
+        return jax.lax.cond(stopped, lambda: final, lambda: tail(final)), ~stopped
 
-    minimum = per_chunk if min_samples is None else max(int(min_samples), 1)
+    if mesh is None:
+        accumulator, _ = stream(jnp.uint32(0), lambda a: a.estimate, lambda flag: flag)
+        return finalize(accumulator.estimate)
 
-    def reached(accumulator):
-        current = finalize(accumulator)
-        limit = jnp.maximum(atol, rtol * jnp.abs(current.mean))
-        return jnp.all(current.standard_error <= limit) & (accumulator.estimate.count[0] >= minimum)
+    def merge_devices(per_device: Estimate) -> Estimate:
+        # In device order, so every device (and process) computes the same merged value.
+        merged = jax.tree.map(lambda leaf: leaf[0], per_device)
+        for d in range(1, devices):
+            merged = jax.vmap(_combine)(merged, jax.tree.map(lambda leaf, d=d: leaf[d], per_device))
+        return merged
 
-    def run_until_tolerance(advance_fn, state):
-        def not_done(carry):
-            chunk_index, state = carry
-            return (chunk_index < num_full_chunks) & ~reached(state[0]) & state[1]
+    def on_device(index):
+        def merged_view(accumulator):
+            return merge_devices(gather(accumulator.estimate, mesh))
 
-        def body(carry):
-            chunk_index, state = carry
-            return chunk_index + 1, advance_fn(state, chunk_index)
-
-        return jax.lax.while_loop(not_done, body, (jnp.asarray(0), state))
-
-    chunks_done, (fast_final, ok) = run_until_tolerance(
-        fast_advance, (pilot_state, jnp.asarray(True))
-    )
-
-    def robust_rerun():
-        done, (accumulator, _) = run_until_tolerance(
-            lambda state, i: (robust_advance(state[0], i), state[1]),
-            (pilot_state, jnp.asarray(True)),
+        accumulator, completed = stream(
+            index * jnp.uint32(block), merged_view, lambda flag: all_true(flag, mesh)
         )
-        return done, accumulator
+        total = merged_view(accumulator)
+        if leftover:
+            extra = robust_chunk(jnp.uint32(devices * block), leftover)
+            total = jax.lax.cond(completed, lambda: jax.vmap(_combine)(total, extra), lambda: total)
+        return total
 
-    chunks_done, final = jax.lax.cond(ok, lambda: (chunks_done, fast_final), robust_rerun)
-    # The partial last chunk only runs if the full chunks ended without reaching the tolerance.
-    stopped_early = chunks_done < num_full_chunks
-    return finalize(
-        jax.lax.cond(stopped_early | reached(final), lambda: final, lambda: tail(final))
-    )
+    return finalize(device_map(on_device, mesh))

@@ -12,6 +12,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from .. import points as points_module
 from .. import warp
 from .._distributions._base import safe_divide
+from .._sharding import map_pixels, resolve_mesh
 from ..estimators import Estimate, from_contributions
 from ..estimators import mis_weights as _mis_weights
 from ._camera import camera_ray, pixel_coordinates
@@ -29,6 +30,7 @@ from ._scene import (
 )
 
 STRATEGIES = ("light", "brdf", "mis")
+"""Direct-illumination strategies: light sampling, BRDF sampling, and their MIS combination."""
 _LIGHT_DIMENSION = 3
 
 
@@ -197,6 +199,7 @@ def render_direct(
     light_samples: int = 1,
     points: Callable = points_module.independent,
     chunk_pixels: int = 4096,
+    mesh=None,
 ) -> Estimate:
     """Direct-lighting image of the scene's camera, as one `Estimate` per pixel.
 
@@ -219,11 +222,18 @@ def render_direct(
         scene: the `Scene` with a camera.
         samples_per_pixel: contributions per pixel (static int ≥ 2 for an error estimate).
         key: a typed key.
-        strategy, heuristic, light_samples: as in `direct_illumination`.
+        strategy: as in `direct_illumination`.
+        heuristic: as in `direct_illumination`.
+        light_samples: as in `direct_illumination`.
         points: a point-set function `(key, num_points, dimension) -> (num_points, dimension)`
             such as `jaxmc.points.independent` or `jaxmc.points.stratified`.
         chunk_pixels: pixels evaluated together (bounds memory: about
             `chunk_pixels * samples_per_pixel` rays are alive at once).
+        mesh: devices to split the pixels over (as in `jaxmc.integrate`: None, `"all"`,
+            `"local"`, a sequence of devices or a `jax.sharding.Mesh`). Each device renders a
+            contiguous block of pixels; a pixel's samples depend only on `key` and the pixel's
+            index, so the image does not depend on the device count. The result is replicated
+            on every device.
 
     Returns:
         `Estimate` with `mean` and `standard_deviation` of shape `(height, width, 3)` and
@@ -248,13 +258,14 @@ def render_direct(
             )
     return _render_jit(
         scene, key, samples_per_pixel, strategy, heuristic, light_samples, points, chunk_pixels,
-        dimension, dtype,
+        dimension, dtype, resolve_mesh(mesh),
     )  # fmt: skip
 
 
 def _render(
-    scene, key, spp, strategy, heuristic, light_samples, points, chunk_pixels, dimension, dtype
-):
+    scene, key, spp, strategy, heuristic, light_samples, points, chunk_pixels, dimension, dtype,
+    mesh,
+):  # fmt: skip
     camera = scene.camera
     pixels = pixel_coordinates(camera)
     indices = jnp.arange(pixels.shape[0], dtype=jnp.uint32)
@@ -301,10 +312,10 @@ def _render(
 
         return from_contributions(jax.vmap(radiance)(film, rest))
 
-    estimates = jax.lax.map(pixel_estimate, (pixels, indices), batch_size=chunk_pixels)
+    estimates = map_pixels(pixel_estimate, (pixels, indices), mesh, chunk_pixels)
     shape = (camera.height, camera.width)
     # Per-pixel counts get a trailing unit axis so `standard_error` broadcasts over RGB.
     return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
 
 
-_render_jit = jax.jit(_render, static_argnums=tuple(range(2, 10)))
+_render_jit = jax.jit(_render, static_argnums=tuple(range(2, 11)))

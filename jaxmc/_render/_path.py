@@ -38,6 +38,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from .. import warp
 from .._distributions._base import safe_divide
+from .._sharding import map_pixels, resolve_mesh
 from ..estimators import Estimate
 from ._distribution import (
     check_distribution_options,
@@ -58,7 +59,10 @@ from ._scene import (
 )
 
 INTEGRATORS = ("path", "implicit", "distribution")
+"""`render_path` integrators: NEE + MIS path tracing, implicit (BRDF-only) paths, distribution
+ray tracing."""
 RUSSIAN_ROULETTE = ("mitsuba", "pbrt", "albedo", "none")
+"""Russian roulette rules of `trace_path` (survival by throughput, PBRT's, by albedo, or none)."""
 DEFAULT_RR_DEPTH = {"mitsuba": 5, "pbrt": 2, "albedo": 1, "none": 1}
 DEFAULT_RR = {"path": "mitsuba", "implicit": "albedo", "distribution": "none"}
 _LIGHT_DIMENSION = 3
@@ -140,11 +144,16 @@ def trace_path(
 
     Args:
         scene: the `Scene`.
-        origin, direction: the camera ray, shapes `(3,)`.
+        origin: the camera ray's origin, shape `(3,)`.
+        direction: the camera ray's direction, shape `(3,)`.
         u: bounce uniforms in [0, 1), shape `((max_depth - 1) * bounce_dimension(scene,
             integrator),)` (the film uniforms are not part of it).
         integrator: `"path"` or `"implicit"` (static; see `trace_distribution` for the third).
-        max_depth, rr, rr_depth: static options (`rr=None`: the integrator's default).
+        max_depth: maximum number of path vertices (static).
+        rr: Russian roulette rule, one of `RUSSIAN_ROULETTE` (static; None: the integrator's
+            default).
+        rr_depth: first depth at which roulette may end the path (static; None: the rule's
+            default).
     """
     if integrator == "distribution":
         raise ValueError("use trace_distribution for the distribution integrator.")
@@ -344,6 +353,7 @@ def render_path(
     chunk_pixels: int = 1024,
     progress: bool = False,
     on_pass: Callable[[int, float], None] | None = None,
+    mesh=None,
 ) -> Estimate:
     """Path-traced image of the scene's camera, as one `Estimate` per pixel.
 
@@ -367,10 +377,13 @@ def render_path(
         samples_per_pixel: total samples per pixel (a multiple of `samples_per_pass`).
         key: a typed key.
         integrator: `"path"` (NEE + MIS), `"implicit"` or `"distribution"` (static).
-        max_depth, rr, rr_depth: see `trace_path` (static; `rr=None`: the integrator's
-            default).
-        branching, threshold: the distribution integrator's secondary rays per vertex and
-            termination threshold (see `trace_distribution`).
+        max_depth: see `trace_path` (static).
+        rr: see `trace_path` (static; None: the integrator's default).
+        rr_depth: see `trace_path` (static).
+        branching: the distribution integrator's secondary rays per vertex (see
+            `trace_distribution`).
+        threshold: the distribution integrator's termination threshold (see
+            `trace_distribution`).
         points: point-set function `(key, num_points, dimension, ...)`; default
             `jaxmc.points.independent` (`threefry_uniform` for `"distribution"`, whose program
             compiles 5x faster with it).
@@ -379,6 +392,11 @@ def render_path(
         progress: show a tqdm bar over passes.
         on_pass: called as `on_pass(index, seconds)` after each pass, with its wall time
             (`block_until_ready`; the first includes compilation).
+        mesh: devices to split the pixels over (as in `jaxmc.integrate`: None, `"all"`,
+            `"local"`, a sequence of devices or a `jax.sharding.Mesh`). Each device renders a
+            contiguous block of pixels; a pixel's samples depend only on `key`, the pass and the
+            pixel's index, so the image does not depend on the device count. The result is
+            replicated on every device.
 
     Returns:
         `Estimate` with `mean`, `standard_deviation` `(height, width, 3)` and `count`,
@@ -409,7 +427,7 @@ def render_path(
     dtype = scene.camera.to_world.dtype
     options = (
         integrator, max_depth, rr, rr_depth, float(threshold), branching, points,
-        samples_per_pass, chunk_pixels, dtype,
+        samples_per_pass, chunk_pixels, dtype, resolve_mesh(mesh),
     )  # fmt: skip
     total = None
     steps = range(passes)
@@ -433,7 +451,7 @@ def render_path(
 
 def _render_pass_impl(
     scene, key, start, integrator, max_depth, rr, rr_depth, threshold, branching, points, spp,
-    chunk_pixels, dtype,
+    chunk_pixels, dtype, mesh,
 ):  # fmt: skip
     from ..estimators import from_contributions
     from ._camera import pixel_coordinates
@@ -460,9 +478,9 @@ def _render_pass_impl(
         values = jax.vmap(lambda row: integrand(pixel, row))(u)
         return from_contributions(values)
 
-    estimates = jax.lax.map(pixel_estimate, (pixels, indices), batch_size=chunk_pixels)
+    estimates = map_pixels(pixel_estimate, (pixels, indices), mesh, chunk_pixels)
     shape = (camera.height, camera.width)
     return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
 
 
-_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(3, 13)))
+_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(3, 14)))
