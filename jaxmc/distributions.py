@@ -28,3 +28,27 @@ from ._distributions._shapes import UniformSphere as UniformSphere
 from ._distributions._shapes import UniformTriangle as UniformTriangle
 from ._distributions._univariate import Exponential as Exponential
 from ._distributions._univariate import Normal as Normal
+
+__all__ = [
+    "GGX",
+    "AbstractDistribution",
+    "AliasTable",
+    "CosineHemisphere",
+    "Discrete",
+    "Exponential",
+    "GGXVisibleNormals",
+    "InverseCDF",
+    "Mixture",
+    "Normal",
+    "PiecewiseConstant1D",
+    "PiecewiseConstant2D",
+    "PowerCosineLobe",
+    "Product",
+    "UniformBox",
+    "UniformCone",
+    "UniformDisk",
+    "UniformHemisphere",
+    "UniformParallelogram",
+    "UniformSphere",
+    "UniformTriangle",
+]

@@ -28,3 +28,27 @@ from ._estimators._variance_reduction import one_sample_mis as one_sample_mis
 from ._estimators._variance_reduction import russian_roulette as russian_roulette
 from ._estimators._variance_reduction import splitting as splitting
 from ._estimators._variance_reduction import stratify as stratify
+
+__all__ = [
+    "Contribution",
+    "Estimate",
+    "antithetic",
+    "as_contribution",
+    "checked",
+    "combine",
+    "control_variate",
+    "empty_estimate",
+    "estimate",
+    "estimate_control_variate",
+    "estimate_replicates",
+    "from_contributions",
+    "from_replicates",
+    "importance_sampling",
+    "mis_weights",
+    "multiple_importance_sampling",
+    "one_sample_mis",
+    "russian_roulette",
+    "splitting",
+    "stratify",
+    "student_t_quantile",
+]

@@ -6,15 +6,15 @@ All measures are Lebesgue (length on an interval, volume on a box).
 
 Naming:
     * `*_rule(num_points, low, high, dtype) -> (nodes, weights)` builds a 1-D rule:
-      `rectangle_rule` (left endpoints, error O(N**-1), the lecture's first rule),
-      `midpoint_rule`, `trapezoid_rule` (error O(N**-2)), `simpson_rule` (O(N**-4), N odd),
+      `rectangle_rule` (left endpoints, error O(N^-1), the lecture's first rule),
+      `midpoint_rule`, `trapezoid_rule` (error O(N^-2)), `simpson_rule` (O(N^-4), N odd),
       `gauss_legendre_rule` (exact up to degree 2N - 1).
     * `integrate_*(integrand, num_points, low, high)` applies the rule of the same name to a
       function of one scalar point; `integrate_rule(integrand, nodes, weights)` applies any
       rule.
     * `tensor_rule(rule, n, s, low, high)` and `integrate_tensor(integrand, rule, n, s, low,
-      high)` form products over a box in s dimensions, where N = n**s points give
-      O(N**(-r/s)); `points_per_axis_for_budget(N, s)` picks n for an equal budget N.
+      high)` form products over a box in s dimensions, where N = n^s points give
+      O(N^(-r/s)); `points_per_axis_for_budget(N, s)` picks n for an equal budget N.
 
 Sizes (`num_points`, `dimension`, ...) are static Python ints; bad sizes and concrete bounds
 with low >= high raise ValueError at trace time.

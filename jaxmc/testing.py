@@ -33,3 +33,26 @@ from ._testing._statistics import chi_square_survival as chi_square_survival
 from ._testing._statistics import sidak_significance as sidak_significance
 from ._testing._unbiased import UnbiasednessResult as UnbiasednessResult
 from ._testing._unbiased import unbiasedness as unbiasedness
+
+__all__ = [
+    "AbstractDomain",
+    "BoxDomain",
+    "CheckResult",
+    "ChiSquareResult",
+    "IntegralResult",
+    "NormalizationResult",
+    "RoundTripResult",
+    "SphericalDomain",
+    "UnbiasednessResult",
+    "chi2_test",
+    "chi_square_survival",
+    "integrands",
+    "inverse_roundtrip",
+    "pdf_integral",
+    "pdf_normalization",
+    "round_trip_error",
+    "sidak_significance",
+    "unbiasedness",
+    "white_furnace",
+    "white_furnace_radiance",
+]

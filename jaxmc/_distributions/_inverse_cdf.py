@@ -156,7 +156,8 @@ class InverseCDF(AbstractDistribution):
     Args:
         cdf: nondecreasing function `x -> F(x)` (scalar to scalar), jax-traceable.
         pdf: its derivative `x -> F'(x)` (scalar to scalar), up to the same constant factor.
-        low, high: finite support bounds, low < high.
+        low: finite lower support bound, below `high`.
+        high: finite upper support bound.
         method: `"bisection"` or `"newton"`.
         rtol: relative tolerance on x; default `8 * eps` of the dtype of `low`.
         atol: absolute tolerance on x (and on the x-scaled residual); default per sample, above.

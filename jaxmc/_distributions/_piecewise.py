@@ -48,7 +48,8 @@ class PiecewiseConstant1D(AbstractDistribution):
 
     Args:
         values: non-negative, finite, not-all-zero bin heights, shape `(n,)`.
-        low, high: the interval, scalars with low < high.
+        low: the interval's lower end, a scalar below `high`.
+        high: the interval's upper end, a scalar.
     """
 
     values: Float[Array, " n"]

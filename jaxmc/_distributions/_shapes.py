@@ -41,7 +41,8 @@ class UniformBox(AbstractDistribution):
     `u[i]` drives coordinate `i` linearly; `dimension` is d.
 
     Args:
-        low, high: corners, shape `(d,)`, low < high componentwise.
+        low: lower corner, shape `(d,)`, below `high` componentwise.
+        high: upper corner, shape `(d,)`.
     """
 
     low: Float[Array, " d"]
@@ -106,7 +107,9 @@ class UniformTriangle(AbstractDistribution):
     `u[0]` sets the distance from p0, `u[1]` the split between p1 and p2.
 
     Args:
-        p0, p1, p2: vertices, all of shape `(2,)` or all `(3,)`.
+        p0: first vertex, shape `(2,)` or `(3,)`.
+        p1: second vertex, the same shape as `p0`.
+        p2: third vertex, the same shape as `p0`.
     """
 
     p0: Float[Array, " d"]
@@ -139,7 +142,9 @@ class UniformParallelogram(AbstractDistribution):
     `u[0]` drives `s` (along `edge0`), `u[1]` drives `t` (along `edge1`).
 
     Args:
-        origin, edge0, edge1: corner and edge vectors, all `(2,)` or all `(3,)`.
+        origin: the corner, shape `(2,)` or `(3,)`.
+        edge0: the first edge vector (driven by `u[0]`), the same shape as `origin`.
+        edge1: the second edge vector (driven by `u[1]`), the same shape as `origin`.
     """
 
     origin: Float[Array, " d"]

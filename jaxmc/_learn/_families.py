@@ -263,7 +263,8 @@ class TruncatedNormalMixture(_CubeMixture):
         logits: component logits, shape `(K,)`.
         raw_loc: unconstrained locations, shape `(K, d)`.
         raw_scale: unconstrained scales, shape `(K, d)`.
-        min_scale, max_scale: static scale bounds (defaults 1e-3 and 1).
+        min_scale: static lower scale bound (default 1e-3).
+        max_scale: static upper scale bound (default 1).
     """
 
     def __init__(self, logits, raw_loc, raw_scale, min_scale: float = 1e-3, max_scale: float = 1.0):
@@ -340,8 +341,11 @@ class LogitNormalMixture(_CubeMixture):
     reuses `u[0]` for the component and axis 0, as `TruncatedNormalMixture` does.
 
     Args:
-        logits: `(K,)`; raw_loc: logit-space locations `(K, d)`; raw_scale: `(K, d)`.
-        min_scale, max_scale: static logit-space scale bounds (defaults 0.01 and 5).
+        logits: component logits, shape `(K,)`.
+        raw_loc: logit-space locations, shape `(K, d)`.
+        raw_scale: unconstrained logit-space scales, shape `(K, d)`.
+        min_scale: static lower logit-space scale bound (default 0.01).
+        max_scale: static upper logit-space scale bound (default 5).
     """
 
     def __init__(self, logits, raw_loc, raw_scale, min_scale: float = 0.01, max_scale: float = 5.0):
@@ -403,8 +407,11 @@ class VonMisesFisherMixture(_Mixture):
     is reused for `w`, `u[1]` is the azimuth. `dimension` is 2.
 
     Args:
-        logits: `(K,)`; raw_mean: `(K, 3)`, not zero; raw_kappa: `(K,)`.
-        min_kappa, max_kappa: static bounds (defaults 1e-2 and 1e5).
+        logits: component logits, shape `(K,)`.
+        raw_mean: unnormalised mean directions, shape `(K, 3)`, not zero.
+        raw_kappa: unconstrained concentrations, shape `(K,)`.
+        min_kappa: static lower concentration bound (default 1e-2).
+        max_kappa: static upper concentration bound (default 1e5).
     """
 
     logits: Float[Array, " K"]

@@ -17,6 +17,7 @@ from ._families import Defensive
 from ._losses import importance_weights, resolve_loss
 
 MODES = ("deterministic", "stochastic", "closed_form")
+"""The values of `fit`'s `mode`."""
 
 
 class FitResult(eqx.Module):

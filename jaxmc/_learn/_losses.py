@@ -120,6 +120,8 @@ LOSSES: dict[str, Callable] = {
     "kl": forward_kl,
     "reverse_kl": reverse_kl,
 }
+"""The losses `fit` accepts by name (`"chi2"` and `"kl"` are aliases), each with the
+signature `(model, f_values, x, sampling_pdf)`."""
 
 
 def resolve_loss(loss) -> Callable:

@@ -25,7 +25,7 @@ _SALT = 9
 
 @functools.cache
 def default_generating_vector() -> np.ndarray:
-    """Cools–Kuo–Nuyens embedded lattice for 2**10..2**20 points, 250 dimensions (jaxmc/_data)."""
+    """Cools–Kuo–Nuyens embedded lattice for 2^10..2^20 points, 250 dimensions (jaxmc/_data)."""
     text = (
         importlib.resources.files("jaxmc")
         .joinpath("_data/lattice_ckn_order2_m20_250.txt")
@@ -50,10 +50,10 @@ def lattice(
 ) -> Float[Array, "{num_points} {dimension}"]:
     """Rank-1 lattice points x_i = frac(phi(i) z + Delta) on [0, 1)^dimension.
 
-    `phi` is the base-2 radical inverse, so the first 2**m points (and any aligned block of 2**m)
-    form the full lattice {k z / 2**m mod 1}. Arithmetic is exact: `phi(i) z mod 1` is the
+    `phi` is the base-2 radical inverse, so the first 2^m points (and any aligned block of 2^m)
+    form the full lattice {k z / 2^m mod 1}. Arithmetic is exact: `phi(i) z mod 1` is the
     wrapped uint32 product `reverse_bits(i) * z`, and the random shift `Delta` (one per coordinate,
-    uniform on the 2**-32 grid, i.e. Cranley–Patterson rotation) is a wrapped uint32 addition.
+    uniform on the 2^-32 grid, i.e. Cranley–Patterson rotation) is a wrapped uint32 addition.
     With `shift=True` each point is uniform on the cube (Lebesgue measure).
 
     Args:
@@ -63,7 +63,7 @@ def lattice(
         start: index of the first row; may be a traced integer scalar.
         shift: apply the random shift (default) or return the plain lattice.
         generating_vector: integer sequence of length >= `dimension` (default: Cools, Kuo and
-            Nuyens' embedded vector, good for 2**10 to 2**20 points; it stays a lattice beyond).
+            Nuyens' embedded vector, good for 2^10 to 2^20 points; it stays a lattice beyond).
         dtype: float32 or float64; default the canonical float.
 
     Returns:

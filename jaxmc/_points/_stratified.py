@@ -56,7 +56,7 @@ def jitter(key, salt: int, index, dimension: int, dtype):
 def stratified(
     key, num_points, dimension, *, start=0, total=None, dtype=None
 ) -> Float[Array, "{num_points} {dimension}"]:
-    """Jittered grid on [0, 1)^dimension: one uniform point in each of m**dimension cubic cells.
+    """Jittered grid on [0, 1)^dimension: one uniform point in each of m^dimension cubic cells.
 
     Every point is uniform on the unit cube (Lebesgue measure) and the whole design has exactly one
     point per cell of side 1/m. Row `i` of the design lies in the cell whose integer coordinates are
@@ -68,7 +68,7 @@ def stratified(
         num_points: rows in this chunk (static).
         dimension: coordinates per point (static).
         start: design index of the first row (may be traced if `total` is given).
-        total: size of the whole design, which must be m**dimension for an integer m; default
+        total: size of the whole design, which must be m^dimension for an integer m; default
             `start + num_points`.
         dtype: float32 or float64; default the canonical float.
 

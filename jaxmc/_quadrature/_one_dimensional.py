@@ -21,6 +21,7 @@ from ._validation import check_count, check_interval, resolve_dtype
 
 # Points evaluated together by one `vmap` before the next chunk starts (see `integrate_rule`).
 DEFAULT_CHUNK_SIZE = 8192
+"""Quadrature points evaluated together by one `vmap` (the default `chunk_size`)."""
 
 _Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 # Bounds are checked (shape, finiteness, order) by `check_interval`, which raises ValueError;
@@ -96,14 +97,15 @@ def rectangle_rule(
     is the cell's left end `low + i h` (so `low` is a node and `high` is not) and every weight
     is h. This is the lecture's first rule ("obdélníková metoda"). Measure: Lebesgue on the
     interval. Exact only for constants; for smooth f the error is
-    integral - estimate = (high - low) h f'(xi) / 2, i.e. O(N**-1) in the number of points N
-    (for f(x) = x on [0, 1] exactly 1 / (2N)), and O(N**(-1/s)) for an s-dimensional product.
+    integral - estimate = (high - low) h f'(xi) / 2, i.e. O(N^-1) in the number of points N
+    (for f(x) = x on [0, 1] exactly 1 / (2N)), and O(N^(-1/s)) for an s-dimensional product.
     The leading term is h (f(high) - f(low)) / 2, so on integrands with f(low) = f(high) (e.g.
     periodic ones) the rule coincides with the trapezoid rule and converges faster.
 
     Args:
         num_points: number of nodes N, a static Python int >= 1.
-        low, high: interval ends, scalars with low < high (checked when concrete).
+        low: lower end of the interval, a scalar; low < high (checked when concrete).
+        high: upper end of the interval, a scalar.
         dtype: floating dtype of the result; None means the default float.
 
     Returns:
@@ -121,11 +123,12 @@ def midpoint_rule(
     The interval is cut into `num_points` cells of width h = (high - low) / num_points; node i
     is the centre `low + (i + 1/2) h` and every weight is h. Measure: Lebesgue on the interval.
     Exact for polynomials of degree <= 1; for smooth f the error is
-    (high - low) h**2 f''(xi) / 24, i.e. O(N**-2) in the number of points N.
+    (high - low) h^2 f''(xi) / 24, i.e. O(N^-2) in the number of points N.
 
     Args:
         num_points: number of nodes N, a static Python int >= 1.
-        low, high: interval ends, scalars with low < high (checked when concrete).
+        low: lower end of the interval, a scalar; low < high (checked when concrete).
+        high: upper end of the interval, a scalar.
         dtype: floating dtype of the result; None means the default float.
 
     Returns:
@@ -143,11 +146,12 @@ def trapezoid_rule(
     Nodes are `num_points` equally spaced points including both ends, spacing
     h = (high - low) / (num_points - 1); weights are h, halved at the two ends.
     Measure: Lebesgue on the interval. Exact for polynomials of degree <= 1; for smooth f the
-    error is -(high - low) h**2 f''(xi) / 12, i.e. O(N**-2).
+    error is -(high - low) h^2 f''(xi) / 12, i.e. O(N^-2).
 
     Args:
         num_points: number of nodes N, a static Python int >= 2.
-        low, high: interval ends, scalars with low < high (checked when concrete).
+        low: lower end of the interval, a scalar; low < high (checked when concrete).
+        high: upper end of the interval, a scalar.
         dtype: floating dtype of the result; None means the default float.
 
     Returns:
@@ -166,12 +170,13 @@ def simpson_rule(
     h = (high - low) / (num_points - 1), grouped in (num_points - 1) / 2 panels of two
     intervals; weights are h/3 * (1, 4, 2, 4, ..., 2, 4, 1). Measure: Lebesgue on the interval.
     Exact for polynomials of degree <= 3; for smooth f the error is
-    -(high - low) h**4 f''''(xi) / 180, i.e. O(N**-4).
+    -(high - low) h^4 f''''(xi) / 180, i.e. O(N^-4).
 
     Args:
         num_points: number of nodes N, a static odd Python int >= 3 (an even count cannot be
             split into whole panels and raises ValueError).
-        low, high: interval ends, scalars with low < high (checked when concrete).
+        low: lower end of the interval, a scalar; low < high (checked when concrete).
+        high: upper end of the interval, a scalar.
         dtype: floating dtype of the result; None means the default float.
 
     Returns:
@@ -190,7 +195,7 @@ def gauss_legendre_rule(
 
     Nodes are the roots of the Legendre polynomial P_N mapped to the interval, weights the
     matching Christoffel numbers (from `numpy.polynomial.legendre.leggauss` in float64, cached
-    per N, then cast; that dense eigenvalue solve costs O(N**3) once per N, i.e. seconds beyond
+    per N, then cast; that dense eigenvalue solve costs O(N^3) once per N, i.e. seconds beyond
     about a thousand nodes, where a composite rule is the better tool anyway).
     Measure: Lebesgue on the interval. Exact for polynomials of degree
     <= 2N - 1; for smooth f the error is proportional to f^(2N)(xi) / (2N)!, so for analytic f
@@ -198,7 +203,8 @@ def gauss_legendre_rule(
 
     Args:
         num_points: number of nodes N, a static Python int >= 1.
-        low, high: interval ends, scalars with low < high (checked when concrete).
+        low: lower end of the interval, a scalar; low < high (checked when concrete).
+        high: upper end of the interval, a scalar.
         dtype: floating dtype of the result; None means the default float.
 
     Returns:
@@ -307,14 +313,15 @@ def integrate_rectangle(
 ) -> Inexact[Array, "*channels"]:
     """Integral of `integrand` over `[low, high]` by `rectangle_rule` (left Riemann sum).
 
-    Measure: Lebesgue on the interval. Exact for constants only; error O(N**-1) for smooth f.
+    Measure: Lebesgue on the interval. Exact for constants only; error O(N^-1) for smooth f.
 
     Args:
         integrand: maps one scalar point x (shape `()`) to a value of shape `(*channels)`;
             it is batched internally with `vmap`, `chunk_size` points at a time.
         num_points: number of nodes N, a static Python int (>= 1).
-        low, high: interval ends, scalars with low < high (checked when concrete; traced
-            bounds are allowed, e.g. to differentiate with respect to them).
+        low: lower end of the interval, a scalar; low < high (checked when concrete;
+            traced bounds are allowed, e.g. to differentiate with respect to them).
+        high: upper end of the interval, a scalar (may be traced, as `low`).
         dtype: floating dtype of the rule; None means the default float.
         chunk_size: static number of points evaluated together.
 
@@ -336,14 +343,15 @@ def integrate_midpoint(
 ) -> Inexact[Array, "*channels"]:
     """Integral of `integrand` over `[low, high]` by `midpoint_rule` (composite midpoint).
 
-    Measure: Lebesgue on the interval. Exact for degree <= 1; error O(N**-2) for smooth f.
+    Measure: Lebesgue on the interval. Exact for degree <= 1; error O(N^-2) for smooth f.
 
     Args:
         integrand: maps one scalar point x (shape `()`) to a value of shape `(*channels)`;
             it is batched internally with `vmap`, `chunk_size` points at a time.
         num_points: number of nodes N, a static Python int (>= 1).
-        low, high: interval ends, scalars with low < high (checked when concrete; traced
-            bounds are allowed, e.g. to differentiate with respect to them).
+        low: lower end of the interval, a scalar; low < high (checked when concrete;
+            traced bounds are allowed, e.g. to differentiate with respect to them).
+        high: upper end of the interval, a scalar (may be traced, as `low`).
         dtype: floating dtype of the rule; None means the default float.
         chunk_size: static number of points evaluated together.
 
@@ -365,14 +373,15 @@ def integrate_trapezoid(
 ) -> Inexact[Array, "*channels"]:
     """Integral of `integrand` over `[low, high]` by `trapezoid_rule` (composite trapezoid).
 
-    Measure: Lebesgue on the interval. Exact for degree <= 1; error O(N**-2) for smooth f.
+    Measure: Lebesgue on the interval. Exact for degree <= 1; error O(N^-2) for smooth f.
 
     Args:
         integrand: maps one scalar point x (shape `()`) to a value of shape `(*channels)`;
             it is batched internally with `vmap`, `chunk_size` points at a time.
         num_points: number of nodes N, a static Python int (>= 2).
-        low, high: interval ends, scalars with low < high (checked when concrete; traced
-            bounds are allowed, e.g. to differentiate with respect to them).
+        low: lower end of the interval, a scalar; low < high (checked when concrete;
+            traced bounds are allowed, e.g. to differentiate with respect to them).
+        high: upper end of the interval, a scalar (may be traced, as `low`).
         dtype: floating dtype of the rule; None means the default float.
         chunk_size: static number of points evaluated together.
 
@@ -394,14 +403,15 @@ def integrate_simpson(
 ) -> Inexact[Array, "*channels"]:
     """Integral of `integrand` over `[low, high]` by `simpson_rule` (composite Simpson).
 
-    Measure: Lebesgue on the interval. Exact for degree <= 3; error O(N**-4) for smooth f.
+    Measure: Lebesgue on the interval. Exact for degree <= 3; error O(N^-4) for smooth f.
 
     Args:
         integrand: maps one scalar point x (shape `()`) to a value of shape `(*channels)`;
             it is batched internally with `vmap`, `chunk_size` points at a time.
         num_points: number of nodes N, a static Python int (odd, >= 3).
-        low, high: interval ends, scalars with low < high (checked when concrete; traced
-            bounds are allowed, e.g. to differentiate with respect to them).
+        low: lower end of the interval, a scalar; low < high (checked when concrete;
+            traced bounds are allowed, e.g. to differentiate with respect to them).
+        high: upper end of the interval, a scalar (may be traced, as `low`).
         dtype: floating dtype of the rule; None means the default float.
         chunk_size: static number of points evaluated together.
 
@@ -430,8 +440,9 @@ def integrate_gauss_legendre(
         integrand: maps one scalar point x (shape `()`) to a value of shape `(*channels)`;
             it is batched internally with `vmap`, `chunk_size` points at a time.
         num_points: number of nodes N, a static Python int (>= 1).
-        low, high: interval ends, scalars with low < high (checked when concrete; traced
-            bounds are allowed, e.g. to differentiate with respect to them).
+        low: lower end of the interval, a scalar; low < high (checked when concrete;
+            traced bounds are allowed, e.g. to differentiate with respect to them).
+        high: upper end of the interval, a scalar (may be traced, as `low`).
         dtype: floating dtype of the rule; None means the default float.
         chunk_size: static number of points evaluated together.
 

@@ -1,10 +1,10 @@
 """Tensor products of 1-D rules on a box in s dimensions.
 
-A product rule with n nodes per axis uses N = n**s points. If the 1-D rule has error O(n**-r),
-the product has error O(n**-r) = O(N**(-r/s)) (the lecture's O(N**(-1/s)) for r = 1, the
+A product rule with n nodes per axis uses N = n^s points. If the 1-D rule has error O(n^-r),
+the product has error O(n^-r) = O(N^(-r/s)) (the lecture's O(N^(-1/s)) for r = 1, the
 rectangle rule): doubling the accuracy of a 3-D integral with the midpoint rule (r = 2) costs
-2**(3/2) ~ 2.8 times the points, with a first-order rule 2**3 = 8 times. This "curse of
-dimensionality" is why Monte Carlo, at O(N**-1/2) in any dimension, wins asymptotically once
+2^(3/2) ~ 2.8 times the points, with a first-order rule 2^3 = 8 times. This "curse of
+dimensionality" is why Monte Carlo, at O(N^-1/2) in any dimension, wins asymptotically once
 s > 2r: from three dimensions on against the rectangle rule, from five against the midpoint
 rule (examples/curse_of_dimensionality.py measures where the curves actually cross).
 """
@@ -22,15 +22,18 @@ from ._validation import check_count, check_interval, resolve_dtype
 # `tensor_rule` materialises (N, s) nodes; above this N it refuses (use `integrate_tensor`,
 # which streams). 2**22 points are 128 MiB of float64 nodes in 4 dimensions.
 MAX_TENSOR_RULE_POINTS = 2**22
+"""The most points `tensor_rule` materialises (default `max_points`); stream more with
+`integrate_tensor`."""
 # `integrate_tensor` numbers the points with int32 flat indices.
 MAX_STREAMED_POINTS = 2**31 - 1
+"""The most points `integrate_tensor` evaluates, chunk padding included (int32 indices)."""
 
 
 def points_per_axis_for_budget(total, dimension, *, odd: bool = False) -> int:
-    """Largest n with n**dimension <= total: the per-axis count of a product rule at budget N.
+    """Largest n with n^dimension <= total: the per-axis count of a product rule at budget N.
 
     The lecture compares methods at an equal number N of integrand evaluations; a product rule
-    in s dimensions can only use N = n**s, so it gets n = floor(total**(1/s)) (computed in exact
+    in s dimensions can only use N = n^s, so it gets n = floor(total^(1/s)) (computed in exact
     integer arithmetic, so e.g. 1000 in 3-D gives 10, not 9).
 
     Args:
@@ -39,7 +42,7 @@ def points_per_axis_for_budget(total, dimension, *, odd: bool = False) -> int:
         odd: return the largest odd such n (for `simpson_rule`).
 
     Returns:
-        n, a Python int >= 1. With `odd=True` and total < 3**dimension this is 1, which
+        n, a Python int >= 1. With `odd=True` and total < 3^dimension this is 1, which
         `simpson_rule` refuses: the budget is too small for a Simpson product.
     """
     total = check_count(total, "total", minimum=1)
@@ -106,7 +109,7 @@ def tensor_rule(
 
     Node k is `(x_1[i_1], ..., x_s[i_s])` with weight `w_1[i_1] * ... * w_s[i_s]`, where
     `(i_1, ..., i_s)` are the digits of k in C order (axis 0 slowest). Measure: Lebesgue on the
-    box. With N = n**s points the error is O(N**(-r/s)) for a 1-D rule of order r (rectangle
+    box. With N = n^s points the error is O(N^(-r/s)) for a 1-D rule of order r (rectangle
     r = 1, midpoint and trapezoid r = 2, Simpson r = 4); exact for products of polynomials the
     1-D rule integrates exactly.
 
@@ -115,8 +118,9 @@ def tensor_rule(
             `midpoint_rule`.
         num_points_per_axis: n, a static Python int, or a sequence of `dimension` ints.
         dimension: s, a static Python int >= 1.
-        low, high: box corners, scalars or shape `(dimension,)`, low < high on every axis
+        low: lower box corner, a scalar or shape `(dimension,)`; low < high on every axis
             (checked when concrete).
+        high: upper box corner, a scalar or shape `(dimension,)`.
         dtype: floating dtype; None means the default float.
         max_points: refuse (ValueError) to materialise more points than this; for larger
             products use `integrate_tensor`, which never stores them.
@@ -149,17 +153,18 @@ def integrate_tensor(
 ) -> Inexact[Array, "*channels"]:
     """Integral of `integrand` over a box by the tensor product of a 1-D rule.
 
-    Same rule as `tensor_rule`, but the N = n**s nodes are generated from their flat index
+    Same rule as `tensor_rule`, but the N = n^s nodes are generated from their flat index
     `chunk_size` at a time inside `lax.map`, so memory stays O(chunk_size * s + n * s) at any N.
-    Measure: Lebesgue on the box. Error O(N**(-r/s)) for a 1-D rule of order r.
+    Measure: Lebesgue on the box. Error O(N^(-r/s)) for a 1-D rule of order r.
 
     Args:
         integrand: maps one point of shape `(dimension,)` to a value of shape `(*channels)`.
         rule: a 1-D rule such as `midpoint_rule` (see `tensor_rule`).
         num_points_per_axis: n, a static Python int, or a sequence of `dimension` ints.
         dimension: s, a static Python int >= 1.
-        low, high: box corners, scalars or shape `(dimension,)`, low < high on every axis
+        low: lower box corner, a scalar or shape `(dimension,)`; low < high on every axis
             (checked when concrete).
+        high: upper box corner, a scalar or shape `(dimension,)`.
         dtype: floating dtype; None means the default float.
         chunk_size: static number of points evaluated together.
 
@@ -168,7 +173,7 @@ def integrate_tensor(
 
     Raises:
         ValueError: on bad sizes or bounds, or when N (rounded up to whole chunks) exceeds
-            2**31 - 1, the reach of the int32 point numbering.
+            2^31 - 1, the reach of the int32 point numbering.
     """
     chunk_size = check_count(chunk_size, "chunk_size")
     dimension = check_count(dimension, "dimension")

@@ -22,7 +22,8 @@ class Camera(eqx.Module):
     Attributes:
         to_world: camera-to-world affine transform, shape `(4, 4)`.
         fov_degrees: full field of view in degrees across `fov_axis`, shape `()`.
-        width, height: image size in pixels (static ints).
+        width: image width in pixels (static int).
+        height: image height in pixels (static int).
         fov_axis: which extent `fov_degrees` spans: `"x"` (width), `"y"` (height),
             `"diagonal"`, `"smaller"` (Mitsuba's default) or `"larger"` (static).
     """

@@ -80,10 +80,12 @@ def trace_distribution(
 
     Args:
         scene: the `Scene`.
-        origin, direction: the camera ray, shapes `(3,)`.
+        origin: the camera ray's origin, shape `(3,)`.
+        direction: the camera ray's direction, shape `(3,)`.
         u: uniforms in [0, 1), shape `(distribution_dimension(scene, max_depth=...,
             branching=...),)`.
-        max_depth: path vertices (static); branching: secondary rays per vertex (static);
+        max_depth: path vertices (static).
+        branching: secondary rays per vertex (static).
         threshold: throughput below which a ray is not traced (biased when > 0); a Python
             number, or a scalar array (e.g. traced, so one program serves several thresholds).
     """

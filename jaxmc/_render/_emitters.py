@@ -74,7 +74,9 @@ class RectangleLights(eqx.Module):
     The emitting side is that of normal = normalize(cross(edge1, edge2)).
 
     Attributes:
-        origin, edge1, edge2: corner and edges, shape (num, 3).
+        origin: corners, shape (num, 3).
+        edge1: first edges, shape (num, 3).
+        edge2: second edges, shape (num, 3).
         radiance: emitted radiance (linear RGB), shape (num, 3).
     """
 
@@ -134,7 +136,9 @@ class TriangleLights(eqx.Module):
     """One-sided triangle lights; the emitting side is that of cross(v1 - v0, v2 - v0).
 
     Attributes:
-        v0, v1, v2: vertices, shape (num, 3).
+        v0: first vertices, shape (num, 3).
+        v1: second vertices, shape (num, 3).
+        v2: third vertices, shape (num, 3).
         radiance: emitted radiance (linear RGB), shape (num, 3).
     """
 
@@ -327,7 +331,10 @@ class AreaEmitters(eqx.Module):
     `sample_emitter`; hemisphere estimators see it through `incident_radiance`.
 
     Attributes:
-        rectangles, triangles, disks, spheres: the light groups, or None.
+        rectangles: the `RectangleLights` group, or None.
+        triangles: the `TriangleLights` group, or None.
+        disks: the `DiskLights` group, or None.
+        spheres: the `SphereLights` group, or None.
         environment: constant sky radiance, shape (3,), or None.
     """
 

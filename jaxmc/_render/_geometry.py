@@ -83,9 +83,12 @@ class Hit(eqx.Module):
 class Parallelograms(eqx.Module):
     """Parallelograms `origin + a * edge1 + b * edge2`, `a, b` in [0, 1] (two-sided for rays).
 
-    Attributes:
-        origin, edge1, edge2: shape `(num_parallelograms, 3)` each.
     The geometric normal is `normalize(cross(edge1, edge2))`; the area is `|cross(edge1, edge2)|`.
+
+    Attributes:
+        origin: corners, shape `(num_parallelograms, 3)`.
+        edge1: first edges, shape `(num_parallelograms, 3)`.
+        edge2: second edges, shape `(num_parallelograms, 3)`.
     """
 
     origin: Float[Array, "num 3"]
@@ -251,7 +254,8 @@ def closest_in_groups(
 
     Args:
         groups: `(parallelograms, triangles, spheres)`, each a shape group or None.
-        origin, direction: the ray, shape `(3,)` each (direction need not be unit length; `t` is
+        origin: the ray's origin, shape `(3,)`.
+        direction: the ray's direction, shape `(3,)` (need not be unit length; `t` is
             measured in multiples of it).
         t_max: hits at `t >= t_max` are ignored, shape `()`.
 

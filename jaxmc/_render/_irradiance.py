@@ -35,6 +35,7 @@ from ._emitters import (
 )
 
 METHODS = ("uniform_hemisphere", "cosine", "light_area", "light_solid_angle")
+"""The irradiance estimators, by name (the values of `method`)."""
 
 
 def _uniforms(u: ArrayLike, dimension: int, name: str) -> Array:
@@ -189,7 +190,8 @@ def irradiance_contribution(
     with its standard error.
 
     Args:
-        point, normal: the shading point and its unit normal, shape (3,).
+        point: the shading point, shape (3,).
+        normal: the unit normal at `point`, shape (3,).
         method: `"uniform_hemisphere"`, `"cosine"` (dimension 2), `"light_area"` or
             `"light_solid_angle"` (dimension 3).
         emitters: required for the light-sampling methods; for the hemisphere methods it

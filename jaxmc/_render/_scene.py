@@ -44,7 +44,9 @@ class Scene(eqx.Module):
     """A scene: shapes, their materials and emission, and a camera. A pytree; kinds are static.
 
     Attributes:
-        parallelograms, triangles, spheres: geometry groups, each None when absent.
+        parallelograms: the `Parallelograms` group, or None when absent.
+        triangles: the `Triangles` group, or None when absent.
+        spheres: the `Spheres` group, or None when absent.
         material_of: material index of each global primitive, int32 `(num_primitives,)`.
             Primitives are numbered parallelograms first, then triangles, then spheres.
         emitter_of: global emitter index of each primitive (`emitters`' numbering), -1 where the

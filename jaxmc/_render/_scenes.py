@@ -113,7 +113,8 @@ def cornell_box(
     the smaller axis (Mitsuba renders it at 256 x 256). Shapes keep Mitsuba's names and order.
 
     Args:
-        width, height: image size in pixels.
+        width: image width in pixels.
+        height: image height in pixels.
         extra_materials: materials no shape uses, appended after white, green, red (to make the
             scene carry more kinds, e.g. for benchmarks; see `build_scene`).
         dtype: float dtype of the arrays; None for the default float.
@@ -167,11 +168,16 @@ def soft_shadow_scene(
     (0, 2.5, 4) at (0, 0.4, 0) with a 50 degree field of view on the smaller axis.
 
     Args:
-        light_size, light_power, light_height: the light's side, radiance times area, height.
-        occluder_size, occluder_height: the occluder's side and height.
-        ground_material, occluder_material: materials (default: grey `Lambertian(0.5)` and
-            `Lambertian(0.8)`).
-        width, height: image size in pixels.
+        light_size: the side of the square light.
+        light_power: the light's radiance times its area (its radiance is
+            `light_power / light_size^2`).
+        light_height: the height of the light's centre above the ground.
+        occluder_size: the side of the square occluder.
+        occluder_height: the height of the occluder's centre above the ground.
+        ground_material: the ground's material (default: grey `Lambertian(0.5)`).
+        occluder_material: the occluder's material (default: grey `Lambertian(0.8)`).
+        width: image width in pixels.
+        height: image height in pixels.
         dtype: float dtype; None for the default float.
     """
     if not 0.0 < occluder_height < light_height:
@@ -265,8 +271,11 @@ def furnace_sphere(
     Args:
         albedo: reflectance in [0, 1), scalar or RGB (3,).
         emission: emitted radiance, scalar or RGB (3,).
-        radius: the sphere's radius; subdivisions: mesh refinement level.
-        width, height: image size in pixels; dtype: float dtype, None for the default float.
+        radius: the sphere's radius.
+        subdivisions: mesh refinement level.
+        width: image width in pixels.
+        height: image height in pixels.
+        dtype: float dtype, None for the default float.
     """
     dtype = jnp.zeros((), dtype).dtype
     vertices, faces = icosphere(subdivisions)

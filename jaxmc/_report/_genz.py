@@ -19,6 +19,7 @@ from ._study import convergence, integrate_estimator
 
 # Which estimators a Genz study can run, in table order.
 GENZ_METHODS = ("mc", "sobol", "lattice", "halton", "importance")
+"""The estimators of the Genz study, by name (the default `methods`)."""
 _LABELS = {
     "mc": "MC (iid)",
     "sobol": "RQMC Sobol'-Owen",
@@ -29,6 +30,8 @@ _LABELS = {
 # Families that are products of one-dimensional factors, for which a separable tabulated
 # density (one `PiecewiseConstant1D` per coordinate) is a good importance density.
 SEPARABLE_FAMILIES = ("product_peak", "gaussian", "continuous")
+"""The Genz families whose integrands are products of 1-D factors, the only ones the
+`"importance"` method (a product of per-axis importance densities) applies to."""
 IMPORTANCE_BINS = 64
 
 

@@ -245,6 +245,7 @@ def unbiasedness(
     """z-test of an estimator against a known value, using the estimator's own standard error.
 
     Two forms:
+
     - `estimator` is an `Estimate`: z = (mean - truth) / standard_error per channel, with a
       Student t reference of count - 1 degrees of freedom (so few RQMC replicates are handled).
       An `Estimate` whose `count` has shape `(R,)` (a stack, e.g. from `jax.vmap`) is read as R

@@ -328,6 +328,7 @@ def genz_integral(family, c, w) -> float:
     """Exact integral of a Genz integrand over [0, 1]^d (Lebesgue measure), as a float64.
 
     Closed forms (products over i = 1..d of one-dimensional integrals, except the corner peak):
+
     - oscillatory: cos(2 pi w_1 + sum_i c_i / 2) prod_i 2 sin(c_i / 2) / c_i;
     - product peak: prod_i c_i (atan(c_i (1 - w_i)) + atan(c_i w_i));
     - corner peak: sum over subsets S of {1..d} of (-1)^|S| / (d! prod_i c_i (1 + sum_S c_i)),

@@ -28,7 +28,8 @@ def square_to_box(
 
     Args:
         u: uniforms, shape (d,).
-        low, high: corners of the box, shape (d,).
+        low: lower corner of the box, shape (d,).
+        high: upper corner of the box, shape (d,).
 
     Returns:
         Point of shape (d,); density `square_to_box_pdf` (Lebesgue measure on R^d).
@@ -249,7 +250,9 @@ def square_to_triangle(
 
     Args:
         u: uniforms, shape (2,).
-        p0, p1, p2: vertices, shape (d,) with d = 2 or 3.
+        p0: first vertex, shape (d,) with d = 2 or 3.
+        p1: second vertex, shape (d,).
+        p2: third vertex, shape (d,).
 
     Returns:
         Point of shape (d,); density `square_to_triangle_pdf` (area measure).
@@ -313,7 +316,9 @@ def square_to_parallelogram(
 
     Args:
         u: uniforms, shape (2,).
-        origin, edge0, edge1: corner and edge vectors, shape (d,) with d = 2 or 3.
+        origin: the corner, shape (d,) with d = 2 or 3.
+        edge0: the edge driven by u[0], shape (d,).
+        edge1: the edge driven by u[1], shape (d,).
 
     Returns:
         Point of shape (d,); density `square_to_parallelogram_pdf` (area measure).
