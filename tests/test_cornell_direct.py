@@ -9,12 +9,14 @@ import json
 import pathlib
 
 import numpy as np
+import pytest
 
 from jaxmc import render
 
 DATA = pathlib.Path(__file__).parent / "data"
 
 
+@pytest.mark.full_opt  # run-time bound: 28 s at LLVM -O0, 15 s at the default level
 def test_cornell_direct_image_mean_matches_mitsuba(key):
     # Can fail: about 60% of the image mean comes from the six pixels that see the light
     # (its radiance; flipped, the camera would see its black back), the rest from the walls'

@@ -135,7 +135,17 @@ def _sample(distribution, u):
     return jax.jit(jax.vmap(distribution.sample))(u)
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
+# Bisection over many samples is run-time bound: 27 s at LLVM -O0, 5.5 s at the default level.
+_RUN_TIME_BOUND = {"inverse_cdf_beta_bisection"}
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(name, marks=pytest.mark.full_opt) if name in _RUN_TIME_BOUND else name
+        for name in sorted(CASES)
+    ],
+)
 def test_chi_square_goodness_of_fit(name, key):
     factory, domain, bins = CASES[name]
     distribution = factory()

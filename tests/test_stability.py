@@ -474,6 +474,7 @@ def test_extreme_magnitudes_two_channels(key, dtype):
 # --- 4. A billion samples ----------------------------------------------------------------------
 
 
+@pytest.mark.full_opt
 def test_billion_samples_constant_float32(key):
     """10^9 float32 samples of the constant 0.3 (not a power of two) via `integrate`: relative
     error <= 1e-6 (Kahan-compensated merges), deviation at rounding level."""
@@ -490,6 +491,7 @@ def test_billion_samples_constant_float32(key):
     )
 
 
+@pytest.mark.full_opt
 def test_billion_samples_random_float32_vs_float64(key):
     """10^9 float32 samples of u^2 (truth 1/3) agree with 2^28 float64 samples within statistical
     error, and each is within 5σ of the truth (float64 is run at 2^28, not 10^9, to keep the file
