@@ -92,13 +92,16 @@ FULL = Settings(
     components=6,
     grid=96,
 )
+# The fit keeps FULL's budget: with 1024 samples, 3 rounds and 4 lobes, the fit missed the
+# highlight at one of the 4 points for 2 of 4 seeds (learned relative variance ~10^3, worse than
+# BRDF sampling); with 4096 x 4 rounds x 6 lobes it is 0.4-0.9 at every point for seeds 0-3.
 FAST = Settings(
     points=4,
     samples=2**12,
     reference=2**14,
-    fit_samples=1024,
-    rounds=3,
-    components=4,
+    fit_samples=4096,
+    rounds=4,
+    components=6,
     grid=8,
     compiler_options={"xla_backend_optimization_level": 0},
 )

@@ -15,9 +15,11 @@ def test_learn_glossy_fast_run(tmp_path):
     Thresholds: each |z| is a difference of two independent means (4096 and 16384 contributions)
     over its combined standard error; 5 leaves room for heavy tails (BRDF sampling's relative
     variance reaches ~2000 off the highlight) over 5 estimators x 4 points. The learned
-    mixture's relative variance is ~15 at worst in this run against BRDF sampling's ~600 mean
-    (~2 at the least bad point), so the ratio check has a wide margin; it fails if the fit or the
-    learned estimator's weights f/q are broken (e.g. a wrong pdf scale).
+    mixture's relative variance is below 1 at every point (seeds 0-3, at LLVM -O0 and -O2)
+    against BRDF sampling's ~600 mean (~2 at the least bad point), so the ratio check has a wide
+    margin; it fails if the fit or the learned estimator's weights f/q are broken (e.g. a wrong
+    pdf scale), or if the fit misses the highlight at a point (as the smaller fit of an earlier
+    fast mode did for 2 of 4 seeds).
     """
     name = "learn_glossy"
     spec = importlib.util.spec_from_file_location(name, EXAMPLE)
