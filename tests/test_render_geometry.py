@@ -14,7 +14,7 @@ import pytest
 from jaxmc import render
 from jaxmc._render._materials import GGX, Lambertian, Mirror, Phong
 
-CORNELL_JSON = Path(__file__).resolve().parents[2] / "shared" / "data" / "cornell_box.mitsuba.json"
+CORNELL_JSON = Path(__file__).resolve().parent / "data" / "cornell_box.mitsuba.json"
 
 
 # One compiled batch query per scene structure (eager vmap would dispatch op by op).
@@ -419,7 +419,6 @@ def test_cornell_box_matches_mitsuba():
     np.testing.assert_allclose(back.t, 4.9 / float(-up[2]), rtol=1e-6)
 
 
-@pytest.mark.skipif(not CORNELL_JSON.exists(), reason="shared reference data not checked out")
 def test_cornell_box_equals_the_mitsuba_dictionary():
     description = json.loads(CORNELL_JSON.read_text())
     scene = render.cornell_box()
