@@ -118,7 +118,9 @@ def integrate(
     estimated error is itself a (small) source of bias; set `min_samples` generously.
 
     The function is traceable: wrap it in `jax.jit` (with the integrand fixed) to reuse the
-    compiled program; `key` may be traced.
+    compiled program; `key` may be traced. Called eagerly it traces and compiles on every call
+    (seconds with a mesh), and so reads whatever globals the integrand uses afresh: there is no
+    hidden cache that could return a stale result after such a global changed.
 
     With `mesh`, every replicate's index range [0, num_samples / num_replicates) is cut into one
     contiguous block per device (`jax.shard_map`); each device streams its block of the *same*

@@ -8,9 +8,10 @@ import sys
 # The suite's time is mostly XLA:CPU compilation, and most of that is LLVM optimising the
 # generated loops: at LLVM's -O0 some programs compile 50x faster (points.independent feeding a
 # 3-channel stack: 10.6 s -> 0.14 s) while running a few times slower, which the tests' small
-# budgets do not notice. HLO-level optimisation and fusion, and so the numerics, are unchanged.
+# budgets do not notice. HLO-level optimisation and fusion are unchanged; LLVM's own choices
+# (vectorisation, fused multiply-adds) can move last bits, so no test may depend on them.
 # Subprocesses (example smoke runs) inherit it. JAXMC_TEST_FULL_OPT=1 tests the -O2 code
-# instead (benchmarks and examples always run at XLA's default level).
+# instead (benchmarks and examples run at the default level unless they say otherwise).
 # Tests whose time is run time, not compile time (a billion samples), are marked `full_opt`: they
 # rerun themselves in a fresh pytest process at the default level (see pytest_pyfunc_call).
 _USER_XLA_FLAGS = os.environ.get("XLA_FLAGS")

@@ -200,3 +200,17 @@ def test_fast_path_overflow_falls_back_to_robust(key):
     assert abs(float(result.mean) - truth) < 5 * float(result.standard_error)
     tolerance_run = jaxmc.integrate(f, 2**22, key=key, dimension=1, chunk_size=2**14, rtol=0.3)
     assert np.isfinite(tolerance_run.mean) and float(tolerance_run.relative_error) <= 0.3
+
+
+def test_eager_calls_see_changed_globals():
+    """No hidden cache: an eager call after a global the integrand reads has changed uses the
+    new value (a cache keyed on the integrand object would silently return the old result)."""
+    scale = {"value": 1.0}
+
+    def f(u):
+        return scale["value"] * u[0]
+
+    first = jaxmc.integrate(f, 4096, key=jax.random.key(0), dimension=1)
+    scale["value"] = 3.0
+    second = jaxmc.integrate(f, 4096, key=jax.random.key(0), dimension=1)
+    np.testing.assert_allclose(second.mean, 3.0 * first.mean, rtol=1e-6)
