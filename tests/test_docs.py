@@ -1,4 +1,5 @@
-"""The documentation site builds in strict mode, and every public name has a docstring."""
+"""The documentation site builds in strict mode, every public name has a docstring, and the
+getting-started and theory pages' code runs."""
 
 import html
 import importlib
@@ -82,3 +83,43 @@ def test_mkdocs_build_strict(tmp_path):
             assert f'id="{anchor}"' in page, f"{anchor} is missing from docs/api/{name}.md"
     for page in ("getting_started", "theory/quadrature", "theory/path_tracing"):
         assert (site / page / "index.html").exists(), page
+
+
+# Runs every ```python block of the given pages, each in a fresh namespace, in one process with
+# JAX's default configuration (not the suite's strict promotion), resetting x64 between blocks
+# because a block may enable it.
+_SNIPPET_RUNNER = r"""
+import pathlib, re, sys, traceback
+import jax
+import jaxmc  # before any computation, as the pages say
+failed = 0
+for name in sys.argv[1:]:
+    blocks = re.findall(r"```python\n(.*?)```", pathlib.Path(name).read_text(), re.S)
+    for index, block in enumerate(blocks):
+        jax.config.update("jax_enable_x64", False)
+        try:
+            exec(compile(block, f"{name}[{index}]", "exec"), {"__name__": "__snippet__"})
+            print(f"SNIPPET ok {name}[{index}]", flush=True)
+        except Exception:
+            failed += 1
+            print(f"SNIPPET FAILED {name}[{index}]\n{traceback.format_exc()}", flush=True)
+sys.exit(1 if failed else 0)
+"""
+
+
+def test_getting_started_and_theory_code_runs():
+    """The code on the getting-started and theory pages runs as a user would paste it."""
+    pages = [ROOT / "docs" / "getting_started.md", *sorted((ROOT / "docs" / "theory").glob("*.md"))]
+    expected = sum(page.read_text().count("```python\n") for page in pages)
+    assert expected >= len(pages)  # every page has runnable code
+    completed = subprocess.run(
+        [sys.executable, "-c", _SNIPPET_RUNNER, *map(str, pages)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+    )
+    report = completed.stdout[-8000:] + completed.stderr[-3000:]
+    assert completed.returncode == 0, report
+    assert completed.stdout.count("SNIPPET ok ") == expected, report
