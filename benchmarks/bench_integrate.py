@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import math
 import resource
-import statistics
 import subprocess
 import sys
 import time
@@ -23,6 +22,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _timing import time_call
 
 import jaxmc
 from jaxmc import distributions, estimators, points
@@ -32,19 +32,6 @@ RADIANCE = 1.0
 
 def sky(direction):
     return jnp.full((), RADIANCE, direction.dtype) * direction[2]  # L cos(theta)
-
-
-def time_call(function, repeats):
-    start = time.perf_counter()
-    jax.block_until_ready(function())
-    first = time.perf_counter() - start
-    runs = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(function())
-        runs.append(time.perf_counter() - start)
-    median = statistics.median(runs)
-    return max(first - median, 0.0), median
 
 
 def numpy_irradiance(num_samples, chunk=2**20, seed=0):

@@ -26,14 +26,14 @@ import argparse
 import json
 import os
 import pathlib
-import statistics
 import subprocess
 import sys
-import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "scale.json"
 FIGURE = ROOT / "docs" / "figures" / "scale_benchmark.png"
+
+from _timing import time_call  # noqa: E402  (sibling module; imports no JAX)
 
 
 def _request_devices(count: int) -> None:
@@ -41,22 +41,6 @@ def _request_devices(count: int) -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" not in flags:
         os.environ["XLA_FLAGS"] = (flags + " " + flag).strip()
-
-
-def time_call(function, repeats: int) -> tuple[float, float]:
-    """(compile seconds, median run seconds): the first call minus a warm call is compilation."""
-    import jax
-
-    began = time.perf_counter()
-    jax.block_until_ready(function())
-    first = time.perf_counter() - began
-    runs = []
-    for _ in range(repeats):
-        began = time.perf_counter()
-        jax.block_until_ready(function())
-        runs.append(time.perf_counter() - began)
-    run = statistics.median(runs)
-    return max(first - run, 0.0), run
 
 
 def cases(quick: bool):

@@ -128,7 +128,8 @@ def map_pixels(function: Callable, inputs: Any, mesh: Mesh | None, batch_size: i
 
     Each device maps its contiguous block of rows (the rows are padded to a multiple of the
     device count by repeating the last one, and the padding dropped); the results are gathered,
-    so the output is replicated on every device. Per-row results do not depend on the split.
+    so the output is replicated on every device. A row's arithmetic does not depend on the
+    split; its last bits may, since XLA compiles each block shape on its own.
     """
     if mesh is None:
         return _even_map(function, inputs, batch_size)

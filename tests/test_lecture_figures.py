@@ -1,5 +1,6 @@
 """Smoke test of examples/lecture_figures.py (the theory pages' figures), run as a script."""
 
+import importlib.util
 import json
 import math
 import pathlib
@@ -11,15 +12,14 @@ from scipy import stats
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "lecture_figures.py"
-FIGURES = (
-    "random_variables",
-    "estimators",
-    "importance_sampling",
-    "qmc_points",
-    "distribution_ray_tracing",
-    "russian_roulette",
-    "stability",
-)
+
+
+def _figure_names() -> tuple[str, ...]:
+    """The example's own list of figures (its module body only defines functions)."""
+    spec = importlib.util.spec_from_file_location("lecture_figures", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.FIGURES
 
 
 def test_lecture_figures_fast_run(tmp_path):
@@ -52,7 +52,9 @@ def test_lecture_figures_fast_run(tmp_path):
     assert completed.returncode == 0, completed.stderr[-4000:]
     results = json.loads((tmp_path / "lecture_figures.json").read_text())
     assert results["fast"] is True
-    for name in FIGURES:
+    figures = _figure_names()
+    assert len(figures) == 7  # the figures made for the theory pages
+    for name in figures:
         figure = tmp_path / results[name]["figure"]
         assert figure == tmp_path / f"{name}.png"
         assert figure.exists() and figure.stat().st_size > 1000, name

@@ -395,8 +395,8 @@ def render_path(
         mesh: devices to split the pixels over (as in `jaxmc.integrate`: None, `"all"`,
             `"local"`, a sequence of devices or a `jax.sharding.Mesh`). Each device renders a
             contiguous block of pixels; a pixel's samples depend only on `key`, the pass and the
-            pixel's index, so the image does not depend on the device count. The result is
-            replicated on every device.
+            pixel's index, so the image does not depend on the device count (up to rounding:
+            see docs/scale.md). The result is replicated on every device.
 
     Returns:
         `Estimate` with `mean`, `standard_deviation` `(height, width, 3)` and `count`,
