@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 import warnings
@@ -12,8 +13,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array
+from jaxtyping import Array, ArrayLike
 
+from ._compile import hoist_constants
 from ._estimators._contribution import (
     Contribution,
     _check_distribution,
@@ -29,14 +31,14 @@ from ._estimators._estimate import (
     empty_estimate,
     from_contributions,
     from_replicates,
+    row_statistics,
 )
-from ._sharding import all_true, device_map, gather, resolve_mesh
+from ._sharding import device_map, gather, resolve_mesh
 
 # Scalar contributions per chunk by default (fastest on CPU, benchmarks/bench_integrate.py);
 # divided by the number of output channels so the chunk's memory stays about the same.
 DEFAULT_CHUNK_SIZE = 2**18
 DEFAULT_REPLICATES = 16
-PILOT_SIZE = 4096
 
 
 def _default_float():
@@ -233,10 +235,15 @@ def integrate(
         )
     if per_replicate > 2**32 - 1:
         raise ValueError(f"at most 2^32 - 1 samples per replicate, got {per_replicate}")
+    # The integrand is traced once, here; the program below evaluates its jaxpr with the
+    # constants it captured (and its floating-point literals) as arguments, so that a loop that
+    # builds a new closure per parameter value lowers to the same program every time.
+    function, constants, output = hoist_constants(
+        contribution, jax.ShapeDtypeStruct((contribution.dimension,), _default_float())
+    )
+    if not jnp.issubdtype(output.dtype, jnp.floating):
+        raise ValueError(f"the integrand must return floating-point values, got {output.dtype}")
     if chunk_size is None:
-        output = jax.eval_shape(
-            contribution, jax.ShapeDtypeStruct((contribution.dimension,), _default_float())
-        )
         channel_count = max(1, int(np.prod(output.shape)))
         chunk_size = max(1024, DEFAULT_CHUNK_SIZE // channel_count)
     devices = 1 if mesh is None else mesh.size
@@ -244,178 +251,208 @@ def integrate(
         raise ValueError(
             f"{per_replicate} samples per replicate cannot be split over {devices} devices"
         )
-    # Each device streams one contiguous block of every replicate's index range; the few
-    # indices past devices * block are evaluated once, after the blocks are merged.
-    block = per_replicate // devices
-    leftover = per_replicate - devices * block
-    per_chunk = min(max(chunk_size // replicates, 1), block)
-    # A small robust pilot chunk first gives the fast path its shift and scale.
-    pilot = min(PILOT_SIZE, block)
-    num_full_chunks = (block - pilot) // per_chunk
-    remainder = block - pilot - num_full_chunks * per_chunk
-    dimension = contribution.dimension
-    options = {"total": per_replicate} if finite_design else {}
-    replicate_keys = jax.random.split(key, replicates) if replicates > 1 else key[None]
-    evaluations = contribution.evaluations
+    plan = _Plan(
+        replicates=replicates,
+        per_replicate=per_replicate,
+        devices=devices,
+        per_chunk=min(max(chunk_size // replicates, 1), per_replicate // devices),
+        dimension=contribution.dimension,
+        evaluations=contribution.evaluations,
+        channels=tuple(output.shape),
+        dtype=output.dtype,
+        independent=independent,
+        finite_design=finite_design,
+        atol=float(atol),
+        rtol=float(rtol),
+        min_samples=None if min_samples is None else max(int(min_samples), 1),
+    )
+    program = functools.partial(_program, plan, point_set, function, mesh)
+    # One compiled program per call (not one per loop and branch, as eager `lax` control flow
+    # would give); under an outer `jit` it is inlined.
+    with warnings.catch_warnings():
+        # Warned above, with the numbers a user chose; the point set would repeat it per chunk.
+        warnings.filterwarnings("ignore", message="The balance properties of Sobol")
+        return jax.jit(program)(key, constants)
 
-    def values_at(start, size: int):
-        """Contributions of indices [start, start + size), each replicate: (R, size, *channels)."""
+
+@dataclasses.dataclass(frozen=True)
+class _Plan:
+    """The static shape of one `integrate` call (everything the compiled program depends on)."""
+
+    replicates: int
+    per_replicate: int
+    devices: int
+    per_chunk: int
+    dimension: int
+    evaluations: int
+    channels: tuple[int, ...]
+    dtype: Any
+    independent: bool
+    finite_design: bool
+    atol: float
+    rtol: float
+    min_samples: int | None
+
+    @property
+    def use_tolerance(self) -> bool:
+        return self.atol > 0 or self.rtol > 0
+
+
+# A chunk whose mean lies more than this many of its deviations from the shift loses about
+# log2(ratio^2) bits of its variance to cancellation; it is redone robustly.
+_SHIFT_RATIO = 32.0
+
+
+def _chunk_estimate(
+    values: Array, rows: Array, count: ArrayLike, running: Estimate, evaluations: int
+) -> Estimate:
+    """Estimate of each replicate's chunk `values` (R, n, *channels).
+
+    `rows` (n,) marks the rows that belong to the stream (False rows are padding: neither
+    counted nor invalid) and `count` is their number (known from the indices; a sum over the
+    rows would be one more reduction to compile). Non-finite values enter as 0 and are counted
+    in `num_invalid`.
+
+    The fast path is one fused pass (`row_statistics`) of the sums of (v - shift) / scale and
+    its square, with the shift and the power-of-two scale taken from the running estimate
+    (what a hand-written loop does). When they cannot be trusted — the first chunk, an
+    overflow, or a chunk mean so far from the shift that the variance would cancel — the chunk
+    is redone by the robust passes of `from_contributions` (a branch that runs rarely).
+    """
+    dtype = values.dtype
+    replicates, num = values.shape[:2]
+    channels = values.shape[2:]
+    flat = values.reshape(replicates, num, -1)
+    n = jnp.asarray(count, dtype)
+    safe_n = jnp.maximum(n, 1.0)
+    shift = running.mean.reshape(replicates, -1)
+    scale = jax.lax.stop_gradient(
+        _power_of_two_scale(running.standard_deviation.reshape(replicates, -1))
+    )
+    first, second, low, high, invalid, _ = row_statistics(flat, rows, shift, 1.0 / scale)
+    mean = shift + scale * (first / safe_n)
+    squares = jnp.maximum(second - first * (first / safe_n), 0.0)
+    deviation = scale * jnp.sqrt(squares / jnp.maximum(n - 1.0, 1.0))
+    finite = jnp.isfinite(first) & jnp.isfinite(second) & jnp.isfinite(deviation)
+    # Cancellation: the sums are exact enough when the shift lies within a few deviations of
+    # the chunk's mean; a constant chunk equal to the shift has zero deviations, also exact.
+    close = (jnp.abs(mean - shift) <= _SHIFT_RATIO * deviation) | ((low == high) & (low == shift))
+    trusted = (running.count[0] > 0) & jnp.all(finite & close)
+    ones = jnp.ones((replicates,), dtype)
+
+    def fast():
+        return Estimate(
+            jnp.where(n > 0, mean, 0.0).reshape((replicates,) + channels),
+            jnp.where(n > 1, deviation, 0.0).reshape((replicates,) + channels),
+            n * ones,
+            n * evaluations * ones,
+            invalid,
+        )
+
+    def robust():
+        return jax.vmap(
+            lambda v: from_contributions(v, rows, samples_per_contribution=evaluations)
+        )(values)
+
+    return jax.lax.cond(trusted, fast, robust)
+
+
+def _program(plan: _Plan, point_set, function, mesh, key, constants) -> Estimate:
+    """The whole stream of one `integrate` call, as one traceable function of (key, constants)."""
+    from . import points as point_sets
+
+    replicates, per_chunk = plan.replicates, plan.per_chunk
+    contribution = lambda u: function(constants, u)  # noqa: E731
+    options = {"total": plan.per_replicate} if plan.finite_design else {}
+    replicate_keys = jax.random.split(key, replicates) if replicates > 1 else key[None]
+    del point_sets
+
+    def values_at(start) -> Array:
+        """Contributions of indices [start, start + per_chunk), each replicate: (R, n, *ch)."""
 
         def one_replicate(replicate_key):
-            u = point_set(replicate_key, size, dimension, start=start, **options)
+            u = point_set(replicate_key, per_chunk, plan.dimension, start=start, **options)
             return jax.vmap(contribution)(u)
 
         if replicates == 1:
             return one_replicate(key)[None]
         return jax.vmap(one_replicate)(replicate_keys)
 
-    def robust_chunk(start, size: int) -> Estimate:
-        return jax.vmap(lambda v: from_contributions(v, samples_per_contribution=evaluations))(
-            values_at(start, size)
-        )
-
-    def fast_chunk(accumulator: _Accumulator, start) -> tuple[Estimate, Array]:
-        """One chunk as a single fused pass of shifted, scaled sums (what a hand-written loop does).
-
-        Shifted by the running mean and scaled by a power of two near the running deviation, so
-        float32 neither cancels nor overflows; returns the chunk's estimate and whether it was
-        trustworthy (finite sums, no invalid contribution).
-        """
-        running = accumulator.estimate
-        shift = running.mean
-        scale = _power_of_two_scale(running.standard_deviation)
-        inverse_scale = 1.0 / scale  # exact: a power of two (inf past float range -> not ok)
-        values = values_at(start, per_chunk)
-        expand = lambda a: a[:, None]  # noqa: E731
-        deviations = (values - expand(shift)) * expand(inverse_scale)
-        if replicates == 1:
-            # A full reduction: XLA on CPU fuses it with the integrand better than a (1, n) row
-            # reduction (measured 1.6x at 2^20-sample chunks).
-            flat = deviations[0]
-            first_sum = jnp.sum(flat, axis=0)[None]
-            second_sum = jnp.sum(flat * flat, axis=0)[None]
-        else:
-            first_sum = jnp.sum(deviations, axis=1)
-            second_sum = jnp.sum(deviations * deviations, axis=1)
-        ok = jnp.all(jnp.isfinite(first_sum)) & jnp.all(jnp.isfinite(second_sum))
-        n = jnp.asarray(per_chunk, values.dtype)
-        mean = shift + scale * (first_sum / n)
-        squares = jnp.maximum(second_sum - first_sum * (first_sum / n), 0.0)
-        deviation = scale * jnp.sqrt(squares / jnp.maximum(n - 1.0, 1.0))
-        ones = jnp.ones((replicates,), values.dtype)
-        chunk = Estimate(mean, deviation, n * ones, n * evaluations * ones, jnp.zeros_like(ones))
-        return chunk, ok
-
-    # Shapes and dtype of one contribution, without running it.
-    probe = jax.eval_shape(lambda: values_at(jnp.uint32(0), 1))
-    channels, dtype = probe.shape[2:], probe.dtype
-    if not jnp.issubdtype(dtype, jnp.floating):
-        raise ValueError(f"the integrand must return floating-point values, got {dtype}")
-    empty = jax.vmap(lambda _: empty_estimate(channels, dtype))(jnp.arange(replicates))
-    start_state = _Accumulator(empty, jnp.zeros((replicates,) + channels, dtype))
-    minimum = per_chunk if min_samples is None else max(int(min_samples), 1)
+    empty = jax.vmap(lambda _: empty_estimate(plan.channels, plan.dtype))(jnp.arange(replicates))
+    start_state = _Accumulator(empty, jnp.zeros((replicates,) + plan.channels, plan.dtype))
 
     def finalize(per: Estimate) -> Estimate:
         """The answer from per-replicate estimates (leading axis: replicates)."""
-        if independent:
+        if plan.independent:
             merged = jax.tree.map(lambda leaf: leaf[0], per)
             for r in range(1, replicates):
                 merged = combine(merged, jax.tree.map(lambda leaf, r=r: leaf[r], per))
             return merged
         return from_replicates(per)
 
-    def stream(offset, merged_view, everywhere) -> tuple[_Accumulator, Array | bool]:
-        """Per-replicate accumulator of indices [offset, offset + block), and whether the block
-        ran to its end (False when a tolerance stopped it).
+    def stream(begin, end, num_chunks: int, merged_view) -> _Accumulator:
+        """Per-replicate accumulator of the indices [begin, end) in chunks of `per_chunk`.
 
-        `merged_view(accumulator)` is the estimate of all devices together (the stopping rule
-        looks at it) and `everywhere(flag)` whether a flag holds on every device (the fallback
-        to the robust pass is taken by all devices or none); both are trivial on one device.
+        Chunk i covers [begin + i * per_chunk, ...); the last one is moved back to end where
+        the range ends, and its rows that the previous chunk covered are masked, so every
+        point the program evaluates is a point of the stream (a finite design has no others).
+        `merged_view(accumulator)` is the estimate of all devices together, which the stopping
+        rule reads. `begin` and `end` may be traced (a device's block).
         """
+        offsets = jnp.arange(per_chunk, dtype=jnp.uint32)
 
-        def chunk_start(chunk_index):
-            # uint32 indices: Sobol streams reach 2^32 points, past int32's range.
-            return (
-                offset + jnp.uint32(pilot) + chunk_index.astype(jnp.uint32) * jnp.uint32(per_chunk)
+        def advance(accumulator, chunk_index):
+            nominal = begin + chunk_index.astype(jnp.uint32) * jnp.uint32(per_chunk)
+            start = jnp.minimum(nominal, end - jnp.uint32(per_chunk))
+            rows = (start + offsets >= nominal) & (start + offsets < end)
+            # start <= nominal, and start + per_chunk <= end: no uint32 wrap-around.
+            count = jnp.where(nominal < end, start + jnp.uint32(per_chunk) - nominal, 0)
+            chunk = _chunk_estimate(
+                values_at(start), rows, count, accumulator.estimate, plan.evaluations
             )
+            return jax.vmap(_merge)(accumulator, chunk)
 
-        def robust_advance(accumulator, chunk_index):
-            return jax.vmap(_merge)(accumulator, robust_chunk(chunk_start(chunk_index), per_chunk))
-
-        def fast_advance(state, chunk_index):
-            accumulator, ok = state
-            chunk, chunk_ok = fast_chunk(accumulator, chunk_start(chunk_index))
-            return jax.vmap(_merge)(accumulator, chunk), ok & chunk_ok
-
-        def tail(accumulator):
-            if not remainder:
-                return accumulator
-            start = offset + jnp.uint32(pilot + num_full_chunks * per_chunk)
-            return jax.vmap(_merge)(accumulator, robust_chunk(start, remainder))
-
-        pilot_state = jax.vmap(_merge)(start_state, robust_chunk(offset, pilot))
-
-        # The pilot always takes the robust path (nothing to shift or scale by yet); the chunks
-        # take the fast path. If any fast chunk met a NaN, an inf or an overflow, the whole
-        # stream is recomputed robustly (counting invalid contributions), so the rare odd case
-        # costs a second pass instead of every chunk paying for a branch (a `cond` per chunk
-        # cost ~20% here).
-        if not use_tolerance and num_full_chunks == 0:
-            # The pilot (and a short tail) is the whole stream: no loop, no fast path and no
-            # fallback to compile (about half the compile time of a small budget).
-            return tail(pilot_state), True
-        if not use_tolerance:
-            fast_final, ok = jax.lax.fori_loop(
-                0, num_full_chunks, lambda i, state: fast_advance(state, i), (pilot_state, True)
+        if num_chunks == 1 and isinstance(begin, int):
+            # One chunk at a static start: no loop, and a static start lets point sets
+            # specialise (Sobol' visits only the bits its indices use).
+            values = values_at(begin)
+            rows = jnp.ones((per_chunk,), bool)
+            chunk = _chunk_estimate(values, rows, per_chunk, start_state.estimate, plan.evaluations)
+            return jax.vmap(_merge)(start_state, chunk)
+        begin, end = jnp.uint32(begin), jnp.uint32(end)
+        if not plan.use_tolerance:
+            return jax.lax.fori_loop(
+                0, num_chunks, lambda i, a: advance(a, jnp.asarray(i)), start_state
             )
-            final = jax.lax.cond(
-                everywhere(ok),
-                lambda: fast_final,
-                lambda: jax.lax.fori_loop(
-                    0, num_full_chunks, lambda i, a: robust_advance(a, i), pilot_state
-                ),
-            )
-            return tail(final), True
+        minimum = per_chunk if plan.min_samples is None else plan.min_samples
 
         def reached(accumulator):
             merged = merged_view(accumulator)
             current = finalize(merged)
-            limit = jnp.maximum(atol, rtol * jnp.abs(current.mean))
+            limit = jnp.maximum(plan.atol, plan.rtol * jnp.abs(current.mean))
             return jnp.all(current.standard_error <= limit) & (merged.count[0] >= minimum)
 
-        def run_until_tolerance(advance_fn, state):
-            def not_done(carry):
-                chunk_index, state = carry
-                return (chunk_index < num_full_chunks) & ~reached(state[0]) & state[1]
+        def not_done(carry):
+            chunk_index, accumulator = carry
+            return (chunk_index < num_chunks) & ~reached(accumulator)
 
-            def body(carry):
-                chunk_index, state = carry
-                return chunk_index + 1, advance_fn(state, chunk_index)
+        def body(carry):
+            chunk_index, accumulator = carry
+            return chunk_index + 1, advance(accumulator, chunk_index)
 
-            return jax.lax.while_loop(not_done, body, (jnp.asarray(0), state))
+        return jax.lax.while_loop(not_done, body, (jnp.asarray(0), start_state))[1]
 
-        chunks_done, (fast_final, ok) = run_until_tolerance(
-            fast_advance, (pilot_state, jnp.asarray(True))
-        )
-
-        def robust_rerun():
-            done, (accumulator, _) = run_until_tolerance(
-                lambda state, i: (robust_advance(state[0], i), state[1]),
-                (pilot_state, jnp.asarray(True)),
-            )
-            return done, accumulator
-
-        chunks_done, final = jax.lax.cond(
-            everywhere(ok), lambda: (chunks_done, fast_final), robust_rerun
-        )
-        # The partial last chunk only runs if the full chunks ended without reaching the
-        # tolerance.
-        stopped = (chunks_done < num_full_chunks) | reached(final)
-        return jax.lax.cond(stopped, lambda: final, lambda: tail(final)), ~stopped
-
+    chunks = lambda size: -(-size // per_chunk)  # noqa: E731
     if mesh is None:
-        accumulator, _ = stream(jnp.uint32(0), lambda a: a.estimate, lambda flag: flag)
+        accumulator = stream(
+            0, plan.per_replicate, chunks(plan.per_replicate), lambda a: a.estimate
+        )
         return finalize(accumulator.estimate)
+
+    devices = plan.devices
+    block = plan.per_replicate // devices
+    # The last device also takes the indices past devices * block (fewer than `devices`).
+    last = plan.per_replicate - (devices - 1) * block
 
     def merge_devices(per_device: Estimate) -> Estimate:
         # In device order, so every device (and process) computes the same merged value.
@@ -428,13 +465,9 @@ def integrate(
         def merged_view(accumulator):
             return merge_devices(gather(accumulator.estimate, mesh))
 
-        accumulator, completed = stream(
-            index * jnp.uint32(block), merged_view, lambda flag: all_true(flag, mesh)
-        )
-        total = merged_view(accumulator)
-        if leftover:
-            extra = robust_chunk(jnp.uint32(devices * block), leftover)
-            total = jax.lax.cond(completed, lambda: jax.vmap(_combine)(total, extra), lambda: total)
-        return total
+        begin = index * jnp.uint32(block)
+        end = jnp.where(index == devices - 1, jnp.uint32(plan.per_replicate), begin + block)
+        accumulator = stream(begin, end, chunks(last), merged_view)
+        return merged_view(accumulator)
 
     return finalize(device_map(on_device, mesh))

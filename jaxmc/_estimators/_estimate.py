@@ -1,13 +1,11 @@
 """The `Estimate` pytree: a Monte Carlo mean with its error, and the merge rule for batches."""
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
-
-# Blocks summed one level at a time: rounding error then grows with log(n), not n, which is what
-# keeps a float32 mean of 2^16-sample chunks at ~1e-7 relative error.
-_BLOCK = 256
 
 
 class Estimate(eqx.Module):
@@ -131,30 +129,115 @@ def student_t_quantile(probability: ArrayLike, degrees_of_freedom: ArrayLike) ->
 
 
 def _power_of_two_scale(magnitude: Array) -> Array:
-    """A power of two near `magnitude` (1 where it is 0 or not finite).
+    """A power of two near `magnitude` (1 where it is 0 or not finite): 2^e with
+    magnitude = m 2^e, m in [0.5, 1), as `ldexp(1, frexp(magnitude)[1])`.
 
     Scaling by a power of two is exact, so a constant integrand keeps its exact mean, while the
-    scaled values stay O(1) and their squares neither overflow nor underflow.
+    scaled values stay O(1) and their squares neither overflow nor underflow. Computed on the
+    exponent bits (a few integer ops: `frexp`/`ldexp` expand to ~100 operations each, which
+    XLA compiles at every use).
     """
+    magnitude = jnp.asarray(magnitude)
+    dtype = magnitude.dtype
+    info = jnp.finfo(dtype)
+    integer = jnp.int32 if info.bits == 32 else jnp.int64
+    mantissa_bits = info.nmant
+    bias = info.maxexp - 1
     usable = (magnitude > 0) & jnp.isfinite(magnitude)
-    _, exponent = jnp.frexp(jnp.where(usable, magnitude, jnp.ones_like(magnitude)))
+    biased = jax.lax.shift_right_logical(
+        jax.lax.bitcast_convert_type(jnp.abs(magnitude), integer), integer(mantissa_bits)
+    )
+    # frexp's exponent is floor(log2) + 1 = biased - bias + 1 (subnormals: below the clip).
     # Keep the scale and its reciprocal normal numbers: near the float maximum 2**exponent would
     # overflow to inf (and scaled values become 0 * inf = NaN), and CPUs flush subnormals to 0.
     # Scaled magnitudes then stay below 4.
-    info = jnp.finfo(magnitude.dtype)
-    exponent = jnp.clip(exponent, info.minexp + 1, info.maxexp - 2)
-    return jnp.ldexp(jnp.ones_like(magnitude), exponent)
+    exponent = jnp.clip(biased - (bias - 1), info.minexp + 1, info.maxexp - 2)
+    power = jax.lax.bitcast_convert_type(
+        jax.lax.shift_left(exponent + bias, integer(mantissa_bits)).astype(integer), dtype
+    )
+    return jnp.where(usable, power, jnp.ones((), dtype))
 
 
-def _blocked_sum(values: Array) -> Array:
-    """Sum over axis 0 in blocks, so float32 rounding grows like log(n)."""
-    while values.shape[0] > _BLOCK:
-        n = values.shape[0]
-        padded = -(-n // _BLOCK) * _BLOCK
-        pad = [(0, padded - n)] + [(0, 0)] * (values.ndim - 1)
-        values = jnp.pad(values, pad).reshape((padded // _BLOCK, _BLOCK) + values.shape[1:])
-        values = values.sum(axis=1)
-    return values.sum(axis=0)
+def row_statistics(
+    values: Array, rows: Array, shift: Array, inverse_scale: Array, *, extremes: bool = True
+) -> tuple[Array, ...]:
+    """One fused pass over the rows (axis -2) of `values` (..., n, C).
+
+    With `clean` the values where finite and 0 elsewhere, and d = (clean - shift) * inverse_scale
+    on the rows marked in `rows` (n,), returns (sum d, sum d^2) of shape (..., C) and, with
+    `extremes`, also (min clean, max clean) (..., C), the number of marked rows holding a
+    non-finite value (...,) and the number of marked rows (...,).
+
+    They are one variadic `lax.reduce`, which XLA:CPU emits as one loop and compiles in
+    milliseconds; separate reductions each go through XLA's tree-reduction rewrite and cost
+    ~0.1 s of compilation apiece (about 20x in all), at the same accuracy and run time.
+    Differentiable in `values`, `shift` and `inverse_scale` (min and max have zero tangents:
+    callers use them for scales and for detecting constants, not as values to differentiate).
+    """
+    return _row_statistics(extremes, values, shift, inverse_scale, rows)
+
+
+def _deviations(values, shift, inverse_scale, rows):
+    marked = rows.reshape((1,) * (values.ndim - 2) + (rows.shape[0], 1))
+    finite = jnp.isfinite(values)
+    clean = jnp.where(finite, values, jnp.zeros((), values.dtype))
+    deviations = jnp.where(
+        marked, (clean - shift[..., None, :]) * inverse_scale[..., None, :], 0.0
+    ).astype(values.dtype)
+    return marked, finite, clean, deviations
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _row_statistics(extremes, values, shift, inverse_scale, rows):
+    dtype = values.dtype
+    marked, finite, clean, deviations = _deviations(values, shift, inverse_scale, rows)
+    zero = jnp.zeros((), dtype)
+    operands = [deviations, deviations * deviations]
+    initial = [zero, zero]
+    if extremes:
+        inf = jnp.asarray(jnp.inf, dtype)
+        bad = jnp.any(~finite, axis=-1, keepdims=True) & marked
+        operands += [
+            jnp.where(marked, clean, inf),
+            jnp.where(marked, clean, -inf),
+            jnp.broadcast_to(bad, values.shape).astype(dtype),
+            jnp.broadcast_to(marked, values.shape).astype(dtype),
+        ]
+        initial += [inf, -inf, zero, zero]
+
+    def merge(a, b):
+        sums = (a[0] + b[0], a[1] + b[1])
+        if not extremes:
+            return sums
+        return sums + (jnp.minimum(a[2], b[2]), jnp.maximum(a[3], b[3]), a[4] + b[4], a[5] + b[5])
+
+    out = jax.lax.reduce(tuple(operands), tuple(initial), merge, (values.ndim - 2,))
+    if extremes:
+        return out[:4] + (out[4][..., 0], out[5][..., 0])
+    return out
+
+
+@_row_statistics.defjvp
+def _row_statistics_jvp(extremes, primals, tangents):
+    values, shift, inverse_scale, rows = primals
+    d_values, d_shift, d_inverse_scale, _ = tangents
+    out = _row_statistics(extremes, values, shift, inverse_scale, rows)
+    marked, finite, clean, deviations = _deviations(values, shift, inverse_scale, rows)
+    # Plain (transposable) sums: only traced when differentiating.
+    d_deviations = jnp.where(
+        marked,
+        (jnp.where(finite, d_values, 0.0) - d_shift[..., None, :]) * inverse_scale[..., None, :]
+        + (clean - shift[..., None, :]) * d_inverse_scale[..., None, :],
+        0.0,
+    ).astype(values.dtype)
+    axis = values.ndim - 2
+    d_out = (
+        jnp.sum(d_deviations, axis=axis),
+        jnp.sum(2.0 * deviations * d_deviations, axis=axis),
+    )
+    if extremes:
+        d_out += tuple(jnp.zeros_like(x) for x in out[2:])
+    return out, d_out
 
 
 @jax.jit
@@ -168,8 +251,9 @@ def from_contributions(
     """Estimate from a batch of iid contributions along axis 0 (the secondary estimator).
 
     Non-finite contributions enter as 0 and are counted in `num_invalid`. Mean and deviation are
-    computed after scaling by the largest magnitude per channel and with blocked sums, so the
-    result neither overflows nor underflows in float32 (contributions of 1e30 or 1e-30 are fine).
+    computed after scaling by the largest magnitude per channel and shifting by a first mean,
+    so the result neither overflows nor underflows in float32 (contributions of 1e30 or 1e-30
+    are fine) and a constant batch has exactly its value as mean and 0 as deviation.
 
     Args:
         values: contributions, shape `(num, *channels)`, floating point.
@@ -184,33 +268,47 @@ def from_contributions(
         raise ValueError(f"need at least one contribution along axis 0, got shape {values.shape}")
     dtype = values.dtype
     num = values.shape[0]
+    channels = values.shape[1:]
     if mask is None:
         mask = jnp.ones((num,), bool)
     elif mask.shape != (num,) or mask.dtype != jnp.bool_:
         raise ValueError(f"mask must be booleans of shape ({num},), got {mask.dtype}{mask.shape}")
-    row_mask = mask.reshape((num,) + (1,) * (values.ndim - 1))
-    finite = jnp.isfinite(values)
-    invalid_rows = jnp.any(~finite.reshape(num, -1), axis=1) & mask
-    values = jnp.where(finite & row_mask, values, jnp.zeros((), dtype))
-    count = jnp.sum(mask).astype(dtype)
+    flat = values.reshape(num, -1)
+    zeros = jnp.zeros(flat.shape[1:], dtype)
+    ones = jnp.ones(flat.shape[1:], dtype)
+    # Up to three passes: the magnitude (for a scale that cannot overflow), the moments about 0,
+    # and, where those would cancel (a mean far above the spread), the moments about the first
+    # mean (Chan, Golub and LeVeque's corrected two-pass algorithm). Each pass is one fused
+    # reduction with both of its sums used (XLA would otherwise narrow it to a plain reduction,
+    # which compiles ~5x slower).
+    _, _, low, high, invalid, count = row_statistics(flat, mask, zeros, ones)
     safe_count = jnp.maximum(count, 1.0)
+    scale = jax.lax.stop_gradient(_power_of_two_scale(jnp.maximum(jnp.abs(low), jnp.abs(high))))
 
-    safe_scale = _power_of_two_scale(jnp.max(jnp.abs(values), axis=0))
-    scaled = values / safe_scale[None]
-    scaled_mean = _blocked_sum(scaled) / safe_count
-    # Second pass: the correction term removes the first pass's rounding (Chan, Golub, LeVeque).
-    deviations = jnp.where(row_mask, scaled - scaled_mean[None], 0.0)
-    scaled_mean = scaled_mean + _blocked_sum(deviations) / safe_count
-    deviations = jnp.where(row_mask, scaled - scaled_mean[None], 0.0)
-    squared = _blocked_sum(deviations * deviations)
-    scaled_std = jnp.sqrt(squared / jnp.maximum(count - 1.0, 1.0))
+    def moments(shift):
+        first, second = row_statistics(flat, mask, shift, 1.0 / scale, extremes=False)
+        mean = shift + scale * (first / safe_count)
+        squares = jnp.maximum(second - first * (first / safe_count), 0.0)
+        return mean, scale * jnp.sqrt(squares / jnp.maximum(count - 1.0, 1.0))
+
+    about_zero, deviation_about_zero = moments(zeros)
+    mean, deviation = moments(about_zero)
+    exact = jnp.abs(about_zero) <= 2.0**-8 * deviation_about_zero
+    mean = jnp.where(exact, about_zero, mean)
+    deviation = jnp.where(exact, deviation_about_zero, deviation)
+    # A constant batch: its value exactly, with the gradient of the mean (the correction is a
+    # few ulps, so adding it back is exact).
+    constant = low == high
+    mean = jnp.where(constant, mean + jax.lax.stop_gradient(low - mean), mean)
+    deviation = jnp.where(constant | (count < 2), 0.0, deviation)
+    mean = jnp.where(count > 0, mean, 0.0)
     samples = jnp.asarray(samples_per_contribution, dtype) * count
     return Estimate(
-        mean=scaled_mean * safe_scale,
-        standard_deviation=jnp.where(count > 1, scaled_std * safe_scale, jnp.zeros((), dtype)),
+        mean=mean.reshape(channels),
+        standard_deviation=deviation.reshape(channels),
         count=count,
         num_samples=samples,
-        num_invalid=jnp.sum(invalid_rows).astype(dtype),
+        num_invalid=invalid,
     )
 
 
