@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 
+import jaxmc  # noqa: E402
 from jaxmc import render  # noqa: E402
 
 STRATEGIES = (("light", "balance"), ("brdf", "balance"), ("mis", "power"))
@@ -98,4 +99,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    # A second run loads the compiled programs from disk (JAXMC_COMPILATION_CACHE=0: off).
+    jaxmc.enable_compilation_cache()
     main()

@@ -24,6 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 
+import jaxmc  # noqa: E402
 from jaxmc import points, render  # noqa: E402
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
@@ -130,4 +131,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    # A second run loads the compiled programs from disk (JAXMC_COMPILATION_CACHE=0: off).
+    jaxmc.enable_compilation_cache()
     main()

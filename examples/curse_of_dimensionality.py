@@ -50,6 +50,7 @@ import numpy as np
 matplotlib.use("Agg")
 from matplotlib.figure import Figure  # noqa: E402
 
+import jaxmc  # noqa: E402
 from jaxmc import points, quadrature, report  # noqa: E402
 
 WIDTH = 4.0  # a: the peak's inverse width
@@ -549,4 +550,6 @@ def main(argv: Sequence[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
+    # A second run loads the compiled programs from disk (JAXMC_COMPILATION_CACHE=0: off).
+    jaxmc.enable_compilation_cache()
     main()

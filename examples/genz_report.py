@@ -26,6 +26,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import jaxmc  # noqa: E402
 from jaxmc import report  # noqa: E402
 
 
@@ -59,4 +60,6 @@ def main(argv=None) -> report.GenzStudy:
 
 
 if __name__ == "__main__":
+    # A second run loads the compiled programs from disk (JAXMC_COMPILATION_CACHE=0: off).
+    jaxmc.enable_compilation_cache()
     main()

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import jaxmc  # noqa: E402
 from jaxmc._render._emitters import AreaEmitters, RectangleLights, SphereLights
 from jaxmc._render._irradiance import (
     METHODS,
@@ -180,4 +181,6 @@ def main(argv=None) -> list[dict]:
 
 
 if __name__ == "__main__":
+    # A second run loads the compiled programs from disk (JAXMC_COMPILATION_CACHE=0: off).
+    jaxmc.enable_compilation_cache()
     main()

@@ -653,4 +653,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
+    # A second run loads the compiled programs from disk (JAXMC_COMPILATION_CACHE=0: off).
+    jaxmc.enable_compilation_cache()
     main()

@@ -84,4 +84,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    # A second run loads the compiled programs from disk (JAXMC_COMPILATION_CACHE=0: off).
+    jaxmc.enable_compilation_cache()
     main()

@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+import jaxmc  # noqa: E402
 from jaxmc import points, render  # noqa: E402
 
 SAMPLES_PER_PIXEL = (1, 9, 36)
@@ -85,4 +86,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    # A second run loads the compiled programs from disk (JAXMC_COMPILATION_CACHE=0: off).
+    jaxmc.enable_compilation_cache()
     main()

@@ -33,6 +33,7 @@ _NAMES = {
     "integrate": ("._integrate", "integrate"),
     "Estimate": (".estimators", "Estimate"),
     "combine": (".estimators", "combine"),
+    "enable_compilation_cache": ("._compile", "enable_compilation_cache"),
 }
 
 __all__ = [*_SUBMODULES, *_NAMES]

@@ -41,6 +41,12 @@ def _parser() -> argparse.ArgumentParser:
         description=_DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    parser.add_argument(
+        "--no-compilation-cache",
+        action="store_true",
+        help="do not use JAX's persistent compilation cache (default: on, in "
+        "$JAXMC_CACHE_DIR or ~/.cache/jaxmc/xla; JAXMC_COMPILATION_CACHE=0 also turns it off)",
+    )
     commands = parser.add_subparsers(dest="command", required=True, metavar="command")
     report = commands.add_parser(
         "report",
@@ -199,6 +205,11 @@ def _render(arguments) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Parses `argv` (default `sys.argv[1:]`), runs the command and returns its exit status."""
     arguments = _parser().parse_args(argv)
+    if not arguments.no_compilation_cache:
+        from ._compile import enable_compilation_cache
+
+        # A second run of the same command loads its programs instead of compiling them.
+        enable_compilation_cache()
     if arguments.command == "render":
         return _render(arguments)
     if arguments.command == "report" and arguments.study == "genz":

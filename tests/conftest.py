@@ -23,6 +23,13 @@ if _LOWERED:
         (_USER_XLA_FLAGS or "") + " --xla_backend_optimization_level=0"
     ).strip()
 
+# The examples and the CLI turn JAX's persistent compilation cache on; the suite's subprocesses
+# share one fresh folder per run instead of the user's cache.
+if "JAXMC_CACHE_DIR" not in os.environ:
+    import tempfile
+
+    os.environ["JAXMC_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxmc-test-cache-")
+
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import pytest  # noqa: E402

@@ -1,0 +1,112 @@
+"""Compile-time plumbing: hoisted constants, one program per sweep, the persistent cache."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmc
+from jaxmc._compile import default_cache_dir, hoist_constants
+
+
+def test_hoisted_function_equals_the_original_and_differentiates():
+    a = 0.7
+    table = jnp.asarray([1.0, 2.0, 3.0])
+
+    def f(x):
+        return jnp.exp(-a * x[0]) * jnp.sum(table * x) + jnp.clip(x[1], 0.0, a)
+
+    x = jnp.asarray([0.3, 0.9, 0.2])
+    evaluate, constants, output = hoist_constants(f, x)
+    assert output.shape == () and output.dtype == x.dtype
+    # The array, -a and both clip bounds are arguments now; integer literals stay.
+    assert len(constants) >= 4
+    np.testing.assert_allclose(evaluate(constants, x), f(x), rtol=1e-6)
+    np.testing.assert_allclose(
+        jax.grad(lambda y: evaluate(constants, y))(x), jax.grad(f)(x), rtol=1e-6
+    )
+
+
+def test_parameter_sweep_results_follow_the_parameter(key):
+    """Constants become program arguments: every value in a sweep still gets its own answer
+    (Python floats, NumPy scalars and arrays alike; nothing stale)."""
+    for a in (0.5, np.float32(1.5), jnp.asarray(2.5)):
+        f = lambda u, a=a: jnp.exp(-a * u[0]) + a  # noqa: E731
+        mean = float(jaxmc.integrate(f, 2**14, key=key, dimension=1).mean)
+        truth = (1.0 - np.exp(-float(a))) / float(a) + float(a)
+        assert abs(mean - truth) < 1e-2 * truth
+
+
+def test_persistent_cache_second_call_and_second_process_compile_nothing(tmp_path):
+    """Eager integrate calls in a sweep write one cache entry between them; a second process
+    running the same script adds none (every program is loaded)."""
+    script = textwrap.dedent(
+        """
+        import os, sys
+        import jax, jax.numpy as jnp
+        import jaxmc
+        folder = jaxmc.enable_compilation_cache(sys.argv[1])
+        key = jax.random.key(0)
+        counts = []
+        for a in (0.5, 1.5, 2.5):
+            est = jaxmc.integrate(lambda u: jnp.exp(-a * u[0]), 2**16, key=key, dimension=1,
+                                  chunk_size=2**12)
+            truth = (1 - jnp.exp(-a)) / a
+            assert abs(float(est.mean) - float(truth)) < 5 * float(est.standard_error), a
+            counts.append(len(os.listdir(folder)))
+        print(counts)
+        """
+    )
+    env = dict(os.environ)
+    env.pop("JAXMC_COMPILATION_CACHE", None)
+    folder = tmp_path / "cache"
+    run = lambda: subprocess.run(  # noqa: E731
+        [sys.executable, "-c", script, str(folder)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    first = run()
+    assert first.returncode == 0, first.stderr[-3000:]
+    counts = eval(first.stdout.strip().splitlines()[-1])
+    assert counts[0] > 0 and counts[1] == counts[0] and counts[2] == counts[0], counts
+    second = run()
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert eval(second.stdout.strip().splitlines()[-1]) == [counts[0]] * 3
+
+
+def test_cache_switch_and_default_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("JAXMC_COMPILATION_CACHE", "0")
+    assert jaxmc.enable_compilation_cache(tmp_path) is None
+    monkeypatch.setenv("JAXMC_CACHE_DIR", str(tmp_path / "here"))
+    assert default_cache_dir() == tmp_path / "here"
+    monkeypatch.delenv("JAXMC_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert default_cache_dir() == tmp_path / "jaxmc" / "xla"
+
+
+@pytest.mark.parametrize("mode", ["iid", "sobol"])
+def test_gradient_through_integrate(key, mode):
+    """Reverse mode through the chunk loop and the robust branch: d/da of the integral of
+    exp(-a u) over [0, 1] with common random numbers matches the estimate of its derivative."""
+    from jaxmc import points
+
+    kwargs = {"points": points.sobol} if mode == "sobol" else {}
+
+    def integral(a):
+        f = lambda u: jnp.exp(-a * u[0])  # noqa: E731
+        return jaxmc.integrate(f, 2**14, key=key, dimension=1, chunk_size=2**12, **kwargs).mean
+
+    a = jnp.float32(1.3)
+    gradient = jax.grad(integral)(a)
+    derivative = jaxmc.integrate(
+        lambda u: -u[0] * jnp.exp(-a * u[0]), 2**14, key=key, dimension=1, chunk_size=2**12,
+        **kwargs,
+    ).mean  # fmt: skip
+    np.testing.assert_allclose(gradient, derivative, rtol=1e-4)
