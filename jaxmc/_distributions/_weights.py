@@ -32,6 +32,10 @@ def validate_weights(weights: Float[Array, "..."], name: str) -> Float[Array, ".
     )
 
 
+_COMPARE_ALL_MAX = 64
+"""Up to this many weights `sample_reuse_from_weights` compares with every CDF entry."""
+
+
 def sample_reuse_from_weights(
     weights: Float[Array, " n"], u: Float[Array, ""]
 ) -> tuple[Int[Array, ""], Float[Array, ""]]:
@@ -46,7 +50,11 @@ def sample_reuse_from_weights(
     cdf = jnp.cumsum(weights)
     total = cdf[-1]
     target = u * total
-    index = jnp.searchsorted(cdf, target, side="right").astype(jnp.int32)
+    # For a few entries one comparison per entry beats a binary search: the same index (the
+    # count of cdf entries <= target), and no while loop in the compiled program (a mixture's
+    # sampler is compiled into every program that draws from it).
+    method = "compare_all" if n <= _COMPARE_ALL_MAX else "scan"
+    index = jnp.searchsorted(cdf, target, side="right", method=method).astype(jnp.int32)
     positions = jnp.arange(n, dtype=jnp.int32)
     last_positive = jnp.max(jnp.where(weights > 0, positions, jnp.zeros_like(positions)))
     index = jnp.minimum(index, last_positive)

@@ -240,6 +240,109 @@ def _row_statistics_jvp(extremes, primals, tangents):
     return out, d_out
 
 
+_BLOCK = 256
+# Contributions are merged at a quarter of their value, so that differences of two float32
+# numbers near the maximum (3e38 and -3e38) cannot overflow; exact except below ~5e-38.
+_QUARTER = 0.25
+
+
+def _chan_merge(a, b):
+    """Chan et al.'s merge of (count, mean, root of the sum of squared deviations, invalid).
+
+    A single contribution enters as (1 or 0 where masked, value / 4, 0, 0); a non-finite mean
+    on either side is such a contribution, which enters as 0 and counts as invalid.
+    """
+
+    def clean(state):
+        bad = ~jnp.isfinite(state[1])
+        return (
+            state[0],
+            jnp.where(bad, 0.0, state[1]),
+            state[2],
+            state[3] + jnp.where(bad, state[0], 0.0),
+        )
+
+    a, b = clean(a), clean(b)
+    count = a[0] + b[0]
+    weight = b[0] / jnp.maximum(count, 1.0)
+    delta = b[1] - a[1]
+    mean = a[1] + delta * weight
+    cross = jnp.abs(delta) * jnp.sqrt(a[0] * weight)
+    # sqrt(sa^2 + sb^2 + cross^2) without overflow: relative to the largest term.
+    largest = jnp.maximum(jnp.maximum(a[2], b[2]), cross)
+    safe = jnp.where(largest > 0, largest, 1.0)
+    root = largest * jnp.sqrt((a[2] / safe) ** 2 + (b[2] / safe) ** 2 + (cross / safe) ** 2)
+    return count, mean, root, a[3] + b[3]
+
+
+@jax.custom_jvp
+def _chan_statistics(flat: Array, mask: Array) -> tuple[Array, Array, Array, Array]:
+    """(count, mean (C,), standard deviation (C,), invalid rows) of the rows of `flat` (n, C)
+    marked in `mask`, in one `lax.reduce` of Chan merges (differentiable through its JVP).
+
+    `flat` is the reduction's only operand computed from the values: XLA:CPU's reduction
+    emitter inlines the computation of every operand separately, so each extra operand derived
+    from `values` would compile the whole integrand once more into the same loop.
+    """
+    dtype = flat.dtype
+    marked = mask[:, None]
+    shape = flat.shape
+    quarter = jnp.asarray(_QUARTER, dtype)
+    zero = jnp.zeros((), dtype)
+    states = (
+        jnp.broadcast_to(marked, shape).astype(dtype),
+        flat * quarter,
+        jnp.zeros(shape, dtype),
+        jnp.zeros(shape, dtype),
+    )
+    # A tree of merges, _BLOCK at a time: a sequential float32 merge of 2^20 rows loses ~1e-5
+    # of the mean and ~1e-2 of the deviation, blocks of 256 keep both near 1e-7. Only the
+    # first level reads `values`; the others merge the small per-block states. Padding rows
+    # are empty states (count 0).
+    while states[0].shape[0] > _BLOCK:
+        rows = states[0].shape[0]
+        blocks = -(-rows // _BLOCK)
+        states = tuple(
+            jnp.pad(state, ((0, blocks * _BLOCK - rows), (0, 0))).reshape(
+                blocks, _BLOCK, state.shape[1]
+            )
+            for state in states
+        )
+        states = jax.lax.reduce(states, (zero,) * 4, _chan_merge, (1,))
+    count, mean, root, invalid = jax.lax.reduce(states, (zero,) * 4, _chan_merge, (0,))
+    if shape[1] == 1:
+        invalid = invalid[0]
+    else:
+        # A row is invalid once, whichever channels are not finite.
+        invalid = jnp.sum(jnp.any(~jnp.isfinite(flat), axis=1) & mask).astype(dtype)
+    count = count[0]
+    deviation = root / jnp.sqrt(jnp.maximum(count - 1.0, 1.0)) / quarter
+    deviation = jnp.where(count > 1, deviation, 0.0)
+    return count, mean / quarter, deviation, invalid
+
+
+@_chan_statistics.defjvp
+def _chan_statistics_jvp(primals, tangents):
+    flat, mask = primals
+    d_flat, _ = tangents
+    count, mean, deviation, invalid = _chan_statistics(flat, mask)
+    usable = jnp.isfinite(flat) & mask[:, None]
+    d_values = jnp.where(usable, d_flat, 0.0)
+    clean = jnp.where(usable, flat, 0.0)
+    # Plain (transposable) sums, traced only when differentiating. Invalid rows enter as the
+    # constant 0; d std = sum((v - mean) dv) / ((n - 1) std).
+    d_mean = jnp.sum(d_values, axis=0) / jnp.maximum(count, 1.0)
+    centred = jnp.where(mask[:, None], clean - mean[None], 0.0)
+    safe = jnp.where(deviation > 0, deviation, 1.0)
+    d_deviation = jnp.where(
+        (deviation > 0) & (count > 1),
+        jnp.sum(centred * d_values, axis=0) / (jnp.maximum(count - 1.0, 1.0) * safe),
+        0.0,
+    )
+    zero = jnp.zeros_like(count)
+    return (count, mean, deviation, invalid), (zero, d_mean, d_deviation, jnp.zeros_like(invalid))
+
+
 @jax.jit
 def from_contributions(
     # Plain `Array`: the checks below give clearer messages than a type-check error would.
@@ -250,10 +353,12 @@ def from_contributions(
 ) -> Estimate:
     """Estimate from a batch of iid contributions along axis 0 (the secondary estimator).
 
-    Non-finite contributions enter as 0 and are counted in `num_invalid`. Mean and deviation are
-    computed after scaling by the largest magnitude per channel and shifting by a first mean,
-    so the result neither overflows nor underflows in float32 (contributions of 1e30 or 1e-30
-    are fine) and a constant batch has exactly its value as mean and 0 as deviation.
+    Non-finite contributions enter as 0 and are counted in `num_invalid`. One pass of Chan,
+    Golub and LeVeque's pairwise update (a `lax.reduce` whose elements are (count, mean, root
+    of the squared deviations)): no sum can overflow or cancel, contributions of 1e30 or 1e-30
+    are fine in float32, and a constant batch has exactly its value as mean and 0 as
+    deviation. One pass also matters for compilation: XLA fuses the computation of `values`
+    into the reduction, and a second pass would compile that computation a second time.
 
     Args:
         values: contributions, shape `(num, *channels)`, floating point.
@@ -273,35 +378,7 @@ def from_contributions(
         mask = jnp.ones((num,), bool)
     elif mask.shape != (num,) or mask.dtype != jnp.bool_:
         raise ValueError(f"mask must be booleans of shape ({num},), got {mask.dtype}{mask.shape}")
-    flat = values.reshape(num, -1)
-    zeros = jnp.zeros(flat.shape[1:], dtype)
-    ones = jnp.ones(flat.shape[1:], dtype)
-    # Up to three passes: the magnitude (for a scale that cannot overflow), the moments about 0,
-    # and, where those would cancel (a mean far above the spread), the moments about the first
-    # mean (Chan, Golub and LeVeque's corrected two-pass algorithm). Each pass is one fused
-    # reduction with both of its sums used (XLA would otherwise narrow it to a plain reduction,
-    # which compiles ~5x slower).
-    _, _, low, high, invalid, count = row_statistics(flat, mask, zeros, ones)
-    safe_count = jnp.maximum(count, 1.0)
-    scale = jax.lax.stop_gradient(_power_of_two_scale(jnp.maximum(jnp.abs(low), jnp.abs(high))))
-
-    def moments(shift):
-        first, second = row_statistics(flat, mask, shift, 1.0 / scale, extremes=False)
-        mean = shift + scale * (first / safe_count)
-        squares = jnp.maximum(second - first * (first / safe_count), 0.0)
-        return mean, scale * jnp.sqrt(squares / jnp.maximum(count - 1.0, 1.0))
-
-    about_zero, deviation_about_zero = moments(zeros)
-    mean, deviation = moments(about_zero)
-    exact = jnp.abs(about_zero) <= 2.0**-8 * deviation_about_zero
-    mean = jnp.where(exact, about_zero, mean)
-    deviation = jnp.where(exact, deviation_about_zero, deviation)
-    # A constant batch: its value exactly, with the gradient of the mean (the correction is a
-    # few ulps, so adding it back is exact).
-    constant = low == high
-    mean = jnp.where(constant, mean + jax.lax.stop_gradient(low - mean), mean)
-    deviation = jnp.where(constant | (count < 2), 0.0, deviation)
-    mean = jnp.where(count > 0, mean, 0.0)
+    count, mean, deviation, invalid = _chan_statistics(values.reshape(num, -1), mask)
     samples = jnp.asarray(samples_per_contribution, dtype) * count
     return Estimate(
         mean=mean.reshape(channels),

@@ -14,7 +14,7 @@ from typing import ClassVar, final
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jax.scipy.special import ndtr, ndtri
+from jax.scipy.special import ndtri
 from jaxtyping import Array, Float
 
 from .. import warp
@@ -29,6 +29,7 @@ from .._distributions._shapes import UniformBox, UniformSphere
 from .._distributions._weights import sample_reuse_from_weights
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+_INV_SQRT_2 = 1.0 / math.sqrt(2.0)
 
 
 def _one_below(dtype) -> Array:
@@ -227,22 +228,41 @@ class PiecewiseGrid(_LogDensity):
 # Mixtures on the unit cube.
 
 
+def _truncated_normal_masses(a: Array, b: Array) -> tuple[Array, Array, Array]:
+    """Phi(a), Phi(-b) and the truncated mass Z = Phi(b) - Phi(a), for a <= 0 <= b.
+
+    The location lies inside [0, 1], so a <= 0 <= b and Z = (1/2 - Phi(a)) + (1/2 - Phi(-b)) =
+    (erf(-a/sqrt 2) + erf(b/sqrt 2)) / 2: a sum of two terms in [0, 1/2] with no cancellation,
+    finite under `log` in float32. The tails Phi(a) = erfc(-a/sqrt 2) / 2 (and Phi(-b)) take
+    one `erfc` each at a non-negative argument, where it is accurate. `ndtr` would evaluate
+    `erf` and two `erfc`s per call (its three branches), and each expands into a long
+    polynomial in the compiled program: compile time, not accuracy, is why they are written out.
+    """
+    a_scaled = -a * _INV_SQRT_2
+    b_scaled = b * _INV_SQRT_2
+    mass = 0.5 * (jax.lax.erf(a_scaled) + jax.lax.erf(b_scaled))
+    return 0.5 * jax.lax.erfc(a_scaled), 0.5 * jax.lax.erfc(b_scaled), mass
+
+
 def _truncated_normal_log_normaliser(a: Array, b: Array) -> Array:
-    # a < 0 < b always (the location lies inside [0, 1]), so Z = (1/2 - Phi(a)) + (1/2 - Phi(-b))
-    # is a sum of two terms in [0, 1/2] with no cancellation; log of it stays finite in float32.
-    return jnp.log((0.5 - ndtr(a)) + (0.5 - ndtr(-b)))
+    """log Z, Z = Phi(b) - Phi(a) (a <= 0 <= b), without cancellation (see above)."""
+    return jnp.log(0.5 * (jax.lax.erf(-a * _INV_SQRT_2) + jax.lax.erf(b * _INV_SQRT_2)))
 
 
-def _truncated_normal_quantile(u: Array, a: Array, b: Array) -> Array:
-    """Quantile of the standard normal truncated to [a, b] (a < 0 < b), both tails accurate."""
-    z_mass = (0.5 - ndtr(a)) + (0.5 - ndtr(-b))
-    lower = ndtr(a) + u * z_mass
-    upper = ndtr(-b) + (1 - u) * z_mass
-    # Invert on the side of the median where the probability is small (no 1 - p cancellation).
-    lower_safe = jnp.where(lower < 0.5, lower, jnp.full_like(lower, 0.25))
-    upper_safe = jnp.where(lower < 0.5, jnp.full_like(upper, 0.25), upper)
-    z = jnp.where(lower < 0.5, ndtri(lower_safe), -ndtri(upper_safe))
-    return jnp.clip(z, a, b)
+def _truncated_normal_quantile(
+    u: Array, a: Array, b: Array, below: Array, above: Array, mass: Array
+) -> Array:
+    """Quantile of the standard normal truncated to [a, b] (a < 0 < b), both tails accurate.
+
+    `below`, `above`, `mass` are Phi(a), Phi(-b) and Z (`_truncated_normal_masses`).
+    """
+    lower = below + u * mass
+    upper = above + (1 - u) * mass
+    # Invert on the side of the median where the probability is small (no 1 - p cancellation);
+    # one `ndtri` of the chosen side, its sign restored after.
+    low_side = lower < 0.5
+    z = ndtri(jnp.where(low_side, lower, upper))
+    return jnp.clip(jnp.where(low_side, z, -z), a, b)
 
 
 @final
@@ -313,8 +333,13 @@ class TruncatedNormalMixture(_CubeMixture):
     def sample(self, u: Float[Array, " d"]) -> Float[Array, " d"]:
         """A point `(d,)` of [0, 1)^d."""
         index, u = self._pick(u)
-        loc, scale, a, b = (array[index] for array in self._bounds())
-        z = _truncated_normal_quantile(u, a, b)
+        # The per-component tables (K, d) do not depend on `u`: under `vmap` they are computed
+        # once, not per sample, and the sample gathers its component's row.
+        bounds = self._bounds()
+        loc, scale, a, b, below, above, mass = (
+            array[index] for array in (*bounds, *_truncated_normal_masses(*bounds[2:]))
+        )
+        z = _truncated_normal_quantile(u, a, b, below, above, mass)
         return jnp.clip(loc + scale * z, 0, _one_below(u.dtype))
 
     def component_log_pdf(self, x: Float[Array, " d"]) -> Float[Array, " K"]:

@@ -1,10 +1,12 @@
 """`fit`: learn an importance distribution for an integrand, then validate it on fresh samples."""
 
+import math
 from collections.abc import Callable
 from typing import Any
 
 import equinox as eqx
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array
@@ -81,15 +83,19 @@ def _evaluate(integrand: Callable, x: Array) -> Array:
     )
 
 
-def _rbg_key(key) -> Array:
-    """An `rbg` key derived from a key that passed `check_key` (typed, or legacy uint32).
+def _rbg_keys(key, count: int) -> Array:
+    """`count` independent `rbg` keys from a key that passed `check_key` (typed or legacy).
 
     XLA's RngBitGenerator compiles in about a tenth of threefry's time on CPU (0.11 s vs
-    0.63 s for 8192 x 4 uniforms), and compile time is most of a small fit's wall time.
+    0.63 s for 8192 x 4 uniforms), and compile time is most of a small fit's wall time. All
+    the keys of a fit come from this one threefry split: splitting an rbg key runs threefry
+    too, and every split is a loop that XLA:CPU compiles as a kernel of its own (0.05-0.1 s
+    each at LLVM's default level), so the fit splits once instead of at every stage.
     """
     if not jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         key = jax.random.wrap_key_data(key)
-    words = jax.random.key_data(jax.random.split(key, 2)).reshape(-1)[:4]
+    # Two split keys per rbg key: 4 words from threefry's 2 + 2 (an rbg key has 4 of its own).
+    words = jax.random.key_data(jax.random.split(key, 2 * count)).reshape(count, -1)[:, :4]
     return jax.random.wrap_key_data(words, impl="rbg")
 
 
@@ -277,8 +283,11 @@ def _fit(
     def build(params) -> Defensive:
         return Defensive(eqx.combine(params, static), prior_model, defensive)
 
-    train_key, validation_key = jax.random.split(_rbg_key(key))
-    common = (build, params0, integrand, loss_fn, points, train_key, num_samples, dtype)
+    # Training keys: per round (survey, starts) in deterministic mode, per round or step else.
+    train_shape = {"deterministic": (rounds, 2), "closed_form": (rounds,)}.get(mode, (num_steps,))
+    keys = _rbg_keys(key, math.prod(train_shape) + 1)
+    train_keys, validation_key = keys[:-1].reshape(train_shape), keys[-1]
+    common = (build, params0, integrand, loss_fn, points, train_keys, num_samples, dtype)
     if mode == "deterministic":
         trained = _deterministic(
             *common,
@@ -297,11 +306,21 @@ def _fit(
     params, history, initial, steps_taken, success, skipped, evaluations = trained
     model = build(params)
 
-    fitted_key, baseline_key = jax.random.split(validation_key)
-    x, log_q = _draw(model, _iid_uniform, fitted_key, num_validation, dtype)
-    relative, efficiency, estimate = _relative_variance(_evaluate(integrand, x), log_q)
-    x0, log_p0 = _draw(prior_model, _iid_uniform, baseline_key, num_validation, dtype)
-    baseline, _, _ = _relative_variance(_evaluate(integrand, x0), log_p0)
+    # One block of uniforms for the fitted and the baseline samples, and one evaluation of the
+    # integrand for both: one copy of the generator and of the integrand in the program.
+    u = _iid_uniform(validation_key, 2 * num_validation, model.dimension, dtype=dtype)
+    x = jax.vmap(model.sample)(u[:num_validation])
+    log_q = jax.vmap(model.log_pdf)(x)
+    x0 = jax.vmap(prior_model.sample)(u[num_validation:, : prior_model.dimension])
+    log_p0 = jax.vmap(prior_model.log_pdf)(x0)
+    f_both = _evaluate(integrand, jnp.concatenate([x, x0]))
+    # Both sets of statistics in one batched pass: each reduction over the samples appears once
+    # in the program (XLA:CPU compiles every large float reduction into its own kernels).
+    relatives, efficiencies, estimates = jax.vmap(_relative_variance)(
+        f_both.reshape(2, num_validation), jnp.stack([log_q, log_p0])
+    )
+    relative, baseline, efficiency = relatives[0], relatives[1], efficiencies[0]
+    estimate = jax.tree.map(lambda leaf: leaf[0], estimates)
     return FitResult(
         distribution=model,
         loss_history=history,
@@ -372,34 +391,49 @@ def _deterministic(
         return jnp.where(jnp.isfinite(value), value, jnp.inf)
 
     def one_start(params, args):
+        # The solver works on one flat vector, not on the family's pytree of arrays: BFGS's
+        # inverse Hessian is then one dense matrix instead of a block operator with a block per
+        # pair of leaves, and its updates compile to a few ops rather than a few per block.
+        flat, unravel = jax.flatten_util.ravel_pytree(params)
         solution = optx.minimise(
-            objective, solver, params, args=args, max_steps=max_steps, throw=False
+            lambda vector, args: objective(unravel(vector), args),
+            solver,
+            flat,
+            args=args,
+            max_steps=max_steps,
+            throw=False,
         )
         return (
-            solution.value,
-            objective(solution.value, args),
+            unravel(solution.value),
             solution.stats["num_steps"],
             solution.result == optx.RESULTS.successful,
         )
 
-    def round_(params, round_key):
-        survey_key, start_key = jax.random.split(round_key)
+    def round_(params, round_keys):
+        survey_key, start_key = round_keys[0], round_keys[1]
         x, f_values, p = _survey(build, params, integrand, points, survey_key, n, dtype)
         params = _pretrain(params, static, x, f_values, p, closed_form_steps)
         args = (x, f_values, p)
-        initial = objective(params, args)
-        leaves, treedef = jax.tree.flatten(params)
-        noise_keys = jax.random.split(start_key, len(leaves))
-        scale = jnp.where(jnp.arange(starts) == 0, 0.0, start_noise).astype(dtype)
-        stacked = [
-            leaf[None]
-            + scale.reshape((starts,) + (1,) * leaf.ndim)
-            * jax.random.normal(k, (starts,) + leaf.shape, leaf.dtype)
-            for leaf, k in zip(leaves, noise_keys, strict=True)
-        ]
-        values, losses, steps, ok = jax.vmap(one_start, in_axes=(0, None))(
-            jax.tree.unflatten(treedef, stacked), args
+        if starts == 1:
+            # One start: no perturbation and no `vmap` of the solver's loop (a batched loop
+            # runs both branches of each of its conditionals and compiles a larger program).
+            value, steps, ok = one_start(params, args)
+            values, steps, ok = jax.tree.map(lambda leaf: leaf[None], (value, steps, ok))
+        else:
+            # Start 0 is the round's point; the others add start_noise standard normals to
+            # every raw parameter (one draw for the flat parameter vector: no key splits).
+            flat, unravel = jax.flatten_util.ravel_pytree(params)
+            scale = jnp.where(jnp.arange(starts) == 0, 0.0, start_noise).astype(flat.dtype)
+            noise = jax.random.normal(start_key, (starts, flat.size), flat.dtype)
+            stacked = jax.vmap(unravel)(flat[None] + scale[:, None] * noise)
+            values, steps, ok = jax.vmap(one_start, in_axes=(0, None))(stacked, args)
+        # The loss at the round's starting point and at every start's solution in one batched
+        # evaluation: one copy of the loss in the compiled program, not two.
+        candidates = jax.tree.map(
+            lambda old, new: jnp.concatenate([old[None], new]), params, values
         )
+        all_losses = jax.vmap(objective, in_axes=(0, None))(candidates, args)
+        initial, losses = all_losses[0], all_losses[1:]
         best = jnp.argmin(losses)
         # Keep the round's starting point if no start improved on it (e.g. all diverged).
         improved = losses[best] <= initial
@@ -409,8 +443,7 @@ def _deterministic(
         final = jnp.where(improved, losses[best], initial)
         return chosen, (final, initial, steps[best], ok[best] & improved)
 
-    keys = jax.random.split(key, rounds)
-    params, (history, initial, steps, ok) = jax.lax.scan(round_, params0, keys)
+    params, (history, initial, steps, ok) = jax.lax.scan(round_, params0, key)
     return params, history, initial, steps, jnp.all(ok), jnp.zeros((), jnp.int32), rounds * n
 
 
@@ -419,12 +452,13 @@ def _closed_form(
 ):
     def round_(params, round_key):
         x, f_values, p = _survey(build, params, integrand, points, round_key, n, dtype)
-        initial = loss_fn(build(params), f_values, x, p)
-        params = _pretrain(params, static, x, f_values, p, steps)
-        return params, (loss_fn(build(params), f_values, x, p), initial)
+        updated = _pretrain(params, static, x, f_values, p, steps)
+        # Before and after in one batched evaluation: one copy of the loss.
+        both = jax.tree.map(lambda old, new: jnp.stack([old, new]), params, updated)
+        initial, final = jax.vmap(lambda q: loss_fn(build(q), f_values, x, p))(both)
+        return updated, (final, initial)
 
-    keys = jax.random.split(key, rounds)
-    params, (history, initial) = jax.lax.scan(round_, params0, keys)
+    params, (history, initial) = jax.lax.scan(round_, params0, key)
     steps_taken = jnp.full((rounds,), steps, jnp.int32)
     ok = jnp.all(jnp.isfinite(history))
     return params, history, initial, steps_taken, ok, jnp.zeros((), jnp.int32), rounds * n
@@ -460,9 +494,8 @@ def _stochastic(build, params0, integrand, loss_fn, points, key, n, dtype, *, op
         state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_state, state)
         return (params, state, skipped + (~finite).astype(jnp.int32)), value
 
-    keys = jax.random.split(key, num_steps)
     (params, _, skipped), history = jax.lax.scan(
-        step, (params0, state0, jnp.zeros((), jnp.int32)), keys
+        step, (params0, state0, jnp.zeros((), jnp.int32)), key
     )
     return (
         params,

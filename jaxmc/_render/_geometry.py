@@ -123,7 +123,8 @@ class Parallelograms(eqx.Module):
         """Point `(3,)` and unit normal `(3,)` of parallelogram `index` at coordinates `(a, b)`."""
         origin, edge1, edge2 = self.origin[index], self.edge1[index], self.edge2[index]
         position = origin + coordinates[0] * edge1 + coordinates[1] * edge2
-        return position, _normalize(jnp.cross(edge1, edge2))
+        # The normals of all primitives do not depend on the ray: computed once, then indexed.
+        return position, _normalize(jnp.cross(self.edge1, self.edge2))[index]
 
 
 class Triangles(eqx.Module):
@@ -162,7 +163,7 @@ class Triangles(eqx.Module):
         v0, v1, v2 = self.v0[index], self.v1[index], self.v2[index]
         b1, b2 = coordinates[0], coordinates[1]
         position = (1.0 - b1 - b2) * v0 + b1 * v1 + b2 * v2
-        return position, _normalize(jnp.cross(v1 - v0, v2 - v0))
+        return position, _normalize(jnp.cross(self.v1 - self.v0, self.v2 - self.v0))[index]
 
 
 class Spheres(eqx.Module):
@@ -225,16 +226,27 @@ def _normalize(v: Array) -> Array:
 
 
 def _planar_intersect(corner, edge1, edge2, origin, direction, *, triangle):
-    direction = jnp.broadcast_to(direction, edge2.shape)
-    pvec = jnp.cross(direction, edge2)  # (num, 3)
-    determinant = jnp.sum(edge1 * pvec, axis=-1)
+    # Component by component rather than with `jnp.cross` / `jnp.sum(..., axis=-1)` on
+    # `(num, 3)` arrays: the same arithmetic (cross products `a1 b2 - a2 b1`, ..., dot products
+    # summed x, y, z in order), but batched over rays it is elementwise work on `(rays, num)`
+    # arrays instead of stacks and slices along a minor axis of length 3, which XLA:CPU turns
+    # into scalarised strided loops that take LLVM seconds to optimise.
+    dx, dy, dz = direction[0], direction[1], direction[2]
+    e1x, e1y, e1z = edge1[:, 0], edge1[:, 1], edge1[:, 2]
+    e2x, e2y, e2z = edge2[:, 0], edge2[:, 1], edge2[:, 2]
+    px = dy * e2z - dz * e2y  # pvec = cross(direction, edge2)
+    py = dz * e2x - dx * e2z
+    pz = dx * e2y - dy * e2x
+    determinant = e1x * px + e1y * py + e1z * pz
     nonzero = determinant != 0.0
     inverse = jnp.where(nonzero, 1.0 / jnp.where(nonzero, determinant, 1.0), 0.0)
-    tvec = origin[None, :] - corner
-    a = jnp.sum(tvec * pvec, axis=-1) * inverse
-    qvec = jnp.cross(tvec, edge1)
-    b = jnp.sum(qvec * direction, axis=-1) * inverse
-    t = jnp.sum(edge2 * qvec, axis=-1) * inverse
+    tx, ty, tz = origin[0] - corner[:, 0], origin[1] - corner[:, 1], origin[2] - corner[:, 2]
+    a = (tx * px + ty * py + tz * pz) * inverse
+    qx = ty * e1z - tz * e1y  # qvec = cross(tvec, edge1)
+    qy = tz * e1x - tx * e1z
+    qz = tx * e1y - ty * e1x
+    b = (qx * dx + qy * dy + qz * dz) * inverse
+    t = (e2x * qx + e2y * qy + e2z * qz) * inverse
     inside = (a >= 0.0) & (b >= 0.0)
     inside &= (a + b <= 1.0) if triangle else ((a <= 1.0) & (b <= 1.0))
     valid = nonzero & inside & (t > 0.0)
