@@ -9,12 +9,18 @@ right. In jaxmc this made `render_direct` at 4096 samples per pixel intersect th
 primitives: Cornell box silhouette pixels came out 10 % dark (per-pixel z of -10 against 1024
 spp). The bug is silent, depends on array sizes, and could strike any batched computation, so
 the library does not paper over one pattern: at import, `jaxmc` appends
-`--xla_cpu_experimental_ynn_fusion_type=` (no YNN fusions) and
-`--xla_cpu_use_fusion_emitters=false` (see `EMITTER_FLAG`) to `XLA_FLAGS`. XLA reads the
+`--xla_cpu_experimental_ynn_fusion_type=` (no YNN fusions) to `XLA_FLAGS`. XLA reads the
 variable when JAX starts its backend, i.e. at the first computation, so this works whenever
 `jaxmc` is imported before anything has run. Without YNN fusions XLA emits its own loops, which
 on the development machine are also 1.4–1.7x faster for jaxmc's integrand-plus-reduction
 programs (`benchmarks/bench_genz.py`).
+
+XLA's other CPU defaults are kept. jaxmc used to also set `--xla_cpu_use_fusion_emitters=false`
+(XLA's classic loop emitters instead of its MLIR fusion emitters), which compiled typical
+programs about 1.3x faster, but took 50-70 s instead of 1.5 s to compile a learned mixture
+sampler fused with `points.independent`'s hash; the 24 s case that motivated it (a fused hash
+under `estimators.splitting`) compiles in 0.26 s since `integrate` and `from_contributions`
+reduce in one fused pass (`benchmarks/bench_compile.py --xla-flags`, docs/benchmarks.md).
 
 Rules, in order (`configure()` returns which one applied):
 - `JAXMC_KEEP_XLA_FLAGS=1` in the environment: nothing is changed ("kept").
@@ -35,12 +41,6 @@ import warnings
 FLAG = "--xla_cpu_experimental_ynn_fusion_type="
 _OPTION = "xla_cpu_experimental_ynn_fusion_type"
 _FIRST_JAXLIB_WITH_OPTION = (0, 8, 1)
-# Without YNN fusions XLA:CPU emits its own loops through its MLIR "fusion emitters", which take
-# tens of seconds on the deep integer-hash expressions of `points.independent` (24 s instead of
-# 0.2 s for `vmap(splitting(F, 2.5))` on 1024 points; the roulette/splitting stability tests went
-# from 2 s to 28 s). XLA's classic emitters compile them at once, so they are chosen too.
-EMITTER_FLAG = "--xla_cpu_use_fusion_emitters=false"
-_EMITTER_OPTION = "xla_cpu_use_fusion_emitters"
 
 
 def _jaxlib_version() -> tuple[int, ...] | None:
@@ -111,6 +111,5 @@ def configure() -> str:
                 stacklevel=3,
             )
         return "too late"
-    added = [FLAG] + ([EMITTER_FLAG] if _EMITTER_OPTION not in flags else [])
-    os.environ["XLA_FLAGS"] = " ".join([flags, *added]).strip()
+    os.environ["XLA_FLAGS"] = " ".join([flags, FLAG]).strip()
     return "set"

@@ -68,7 +68,9 @@ def test_batched_primary_hits_match_float64_reference():
 def test_import_sets_the_flag_and_respects_the_user():
     show = "import os, jaxmc; print(jaxmc.XLA_FLAGS_RULE, repr(os.environ.get('XLA_FLAGS')))"
     assert _run(show).stdout.split()[0] == "set"
-    assert _xla.FLAG in _run(show).stdout and _xla.EMITTER_FLAG in _run(show).stdout
+    assert _xla.FLAG in _run(show).stdout
+    # XLA's fusion emitters stay at their default (see jaxmc/_xla.py).
+    assert "fusion_emitters" not in _run(show).stdout
     mine = "--xla_cpu_experimental_ynn_fusion_type=reduce"
     assert _run(show, XLA_FLAGS=mine).stdout.strip() == f"user {mine!r}"
     assert _run(show, JAXMC_KEEP_XLA_FLAGS="1").stdout.strip() == "kept None"

@@ -44,17 +44,22 @@ class Discrete(AbstractDistribution):
 
     Args:
         weights: non-negative, unnormalised weights, shape `(n,)`.
+        check: False skips the run-time check of traced weights, for callers that guarantee
+            valid weights: the check is a host callback, and a program with one is never
+            written to JAX's persistent compilation cache. Concrete weights are always checked.
     """
 
     weights: Float[Array, " n"]
     dimension: ClassVar[int] = 1
     measure: ClassVar[str] = "counting"
 
-    def __init__(self, weights: ArrayOrSequence):
+    def __init__(self, weights: ArrayOrSequence, *, check: bool = True):
         weights = as_float_array(weights, "Discrete")
         if weights.ndim != 1:
             raise ValueError(f"Discrete: weights must have shape (n,), got {weights.shape}.")
-        self.weights = validate_weights(weights, "Discrete")
+        if check or is_concrete(weights):
+            weights = validate_weights(weights, "Discrete")
+        self.weights = weights
 
     def sample(self, u: Float[Array, " 1"]) -> Int[Array, ""]:
         """Index (int32, shape `()`) chosen by `u[0]`; `u` has shape `(1,)`."""

@@ -420,17 +420,22 @@ def selection_distribution(emitters: AreaEmitters, selection: str = "power") -> 
     `"power"`: probability proportional to mean(radiance) * area (the emitted power of a
     one-sided Lambertian emitter up to pi; it ignores distance and orientation, so it does not
     depend on the reference point). `"uniform"`: 1 / num_emitters each. A set of emitters whose
-    power is all zero cannot be chosen by power (ValueError when concrete, a run-time error
-    when traced).
+    power is all zero cannot be chosen by power: a ValueError when concrete; when traced (a
+    scene passed through `jit`) they are chosen uniformly instead, which is exact because every
+    contribution is then 0 — no run-time check, so that the renderer's program has no host
+    callback and can be cached.
     """
     _check_emitters(emitters)
     _check_options(selection, "cone")
     weights = emitters.power_weights()
     if selection == "uniform":
         weights = jnp.ones_like(weights)
-    elif is_concrete(weights) and not bool(jnp.sum(weights) > 0):
-        raise ValueError("every emitter has zero power: selection='power' cannot choose one.")
-    return Discrete(weights)
+    elif is_concrete(weights):
+        if not bool(jnp.sum(weights) > 0):
+            raise ValueError("every emitter has zero power: selection='power' cannot choose one.")
+    else:
+        weights = jnp.where(jnp.sum(weights) > 0, weights, jnp.ones_like(weights))
+    return Discrete(weights, check=False)
 
 
 def _select(groups, index: Array, values: list) -> object:
