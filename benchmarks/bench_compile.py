@@ -10,9 +10,10 @@ box) a fresh Python process measures:
   with a new closure of the same program (a loop that rebuilds its integrand);
 - `bare`: trace + lower + compile of the minimal hand-written program of the same work (one
   chunk of `mean(vmap(f)(points))`), where there is one, and `ratio` = ours / bare;
-- `cached_first`, `cached_second_process`: the eager first call with JAX's persistent
-  compilation cache on (`jaxmc.enable_compilation_cache`), in a process that fills a fresh
-  cache and in a second process that finds it filled.
+- `cached_first`, `cached_second`, `cached_second_process` (columns cache1, c1 2nd, cache2):
+  with JAX's persistent compilation cache on (`jaxmc.enable_compilation_cache`), the eager
+  first and second call in a process that fills a fresh cache, and the first call in a second
+  process that finds it filled.
 
 Two whole scripts (`examples/quickstart.py`, `python -m jaxmc render`) are timed as commands,
 with a cold and with a warm cache. Prints a table and writes JSON (`--out`). Run it alone on the
@@ -117,7 +118,11 @@ import jax, jax.numpy as jnp
 import jaxmc
 from jaxmc import distributions, points, render
 if sys.argv[2] != "-":
-    jaxmc.enable_compilation_cache(sys.argv[2])
+    if hasattr(jaxmc, "enable_compilation_cache"):
+        jaxmc.enable_compilation_cache(sys.argv[2])
+    else:  # a version of jaxmc from before the call existed (a baseline run)
+        jax.config.update("jax_compilation_cache_dir", sys.argv[2])
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 import_seconds = time.perf_counter() - t0
 key = jax.random.key(0)
 """
@@ -210,13 +215,14 @@ def main(argv=None) -> dict:
     ]
     header = (
         f"{'program':36s} {'trace':>6s} {'lower':>6s} {'compile':>7s} {'bare':>6s} {'ratio':>5s}"
-        f" {'first':>6s} {'second':>6s} {'run':>6s} {'cache1':>6s} {'cache2':>6s}"
+        f" {'first':>6s} {'second':>6s} {'run':>6s} {'cache1':>6s} {'c1 2nd':>6s} {'cache2':>6s}"
     )
     print(header)
     for name in names:
         row = measure(PROGRAMS[name], "full", "-")
         with tempfile.TemporaryDirectory() as cache:
-            row["cached_first"] = measure(PROGRAMS[name], "short", cache)["first"]
+            filling = measure(PROGRAMS[name], "short", cache)
+            row["cached_first"], row["cached_second"] = filling["first"], filling["second"]
             row["cached_second_process"] = measure(PROGRAMS[name], "short", cache)["first"]
         total = row["trace"] + row["lower"] + row["compile"]
         row["ratio"] = total / row["bare"] if "bare" in row else None
@@ -226,7 +232,8 @@ def main(argv=None) -> dict:
         print(
             f"{name:36s} {row['trace']:6.2f} {row['lower']:6.2f} {row['compile']:7.2f} {bare}"
             f" {ratio} {row['first']:6.2f} {row['second']:6.2f} {row['run']:6.3f}"
-            f" {row['cached_first']:6.2f} {row['cached_second_process']:6.2f}",
+            f" {row['cached_first']:6.2f} {row['cached_second']:6.2f}"
+            f" {row['cached_second_process']:6.2f}",
             flush=True,
         )
     if not arguments.no_scripts:

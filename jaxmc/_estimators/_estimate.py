@@ -247,10 +247,12 @@ _QUARTER = 0.25
 
 
 def _chan_merge(a, b):
-    """Chan et al.'s merge of (count, mean, root of the sum of squared deviations, invalid).
+    """Chan et al.'s merge of (count, mean, root mean square deviation, invalid).
 
-    A single contribution enters as (1 or 0 where masked, value / 4, 0, 0); a non-finite mean
-    on either side is such a contribution, which enters as 0 and counts as invalid.
+    The spread is kept as the RMS deviation about the mean (not the sum of squares, which
+    overflows float32 for a few thousand contributions of 1e37), merged relative to its largest
+    term. A single contribution enters as (1 or 0 where masked, value / 4, 0, 0); a non-finite
+    mean on either side is such a contribution, which enters as 0 and counts as invalid.
     """
 
     def clean(state):
@@ -264,15 +266,19 @@ def _chan_merge(a, b):
 
     a, b = clean(a), clean(b)
     count = a[0] + b[0]
-    weight = b[0] / jnp.maximum(count, 1.0)
+    safe_count = jnp.maximum(count, 1.0)
+    weight_a, weight_b = a[0] / safe_count, b[0] / safe_count
     delta = b[1] - a[1]
-    mean = a[1] + delta * weight
-    cross = jnp.abs(delta) * jnp.sqrt(a[0] * weight)
-    # sqrt(sa^2 + sb^2 + cross^2) without overflow: relative to the largest term.
-    largest = jnp.maximum(jnp.maximum(a[2], b[2]), cross)
+    mean = a[1] + delta * weight_b
+    # rms^2 = wa rms_a^2 + wb rms_b^2 + wa wb delta^2, relative to the largest term.
+    largest = jnp.maximum(jnp.maximum(a[2], b[2]), jnp.abs(delta))
     safe = jnp.where(largest > 0, largest, 1.0)
-    root = largest * jnp.sqrt((a[2] / safe) ** 2 + (b[2] / safe) ** 2 + (cross / safe) ** 2)
-    return count, mean, root, a[3] + b[3]
+    rms = largest * jnp.sqrt(
+        weight_a * (a[2] / safe) ** 2
+        + weight_b * (b[2] / safe) ** 2
+        + weight_a * weight_b * (delta / safe) ** 2
+    )
+    return count, mean, rms, a[3] + b[3]
 
 
 @jax.custom_jvp
@@ -309,14 +315,15 @@ def _chan_statistics(flat: Array, mask: Array) -> tuple[Array, Array, Array, Arr
             for state in states
         )
         states = jax.lax.reduce(states, (zero,) * 4, _chan_merge, (1,))
-    count, mean, root, invalid = jax.lax.reduce(states, (zero,) * 4, _chan_merge, (0,))
+    count, mean, rms, invalid = jax.lax.reduce(states, (zero,) * 4, _chan_merge, (0,))
     if shape[1] == 1:
         invalid = invalid[0]
     else:
         # A row is invalid once, whichever channels are not finite.
         invalid = jnp.sum(jnp.any(~jnp.isfinite(flat), axis=1) & mask).astype(dtype)
     count = count[0]
-    deviation = root / jnp.sqrt(jnp.maximum(count - 1.0, 1.0)) / quarter
+    # ddof = 1: rms * sqrt(n / (n - 1)).
+    deviation = rms * jnp.sqrt(count / jnp.maximum(count - 1.0, 1.0)) / quarter
     deviation = jnp.where(count > 1, deviation, 0.0)
     return count, mean / quarter, deviation, invalid
 
@@ -354,8 +361,8 @@ def from_contributions(
     """Estimate from a batch of iid contributions along axis 0 (the secondary estimator).
 
     Non-finite contributions enter as 0 and are counted in `num_invalid`. One pass of Chan,
-    Golub and LeVeque's pairwise update (a `lax.reduce` whose elements are (count, mean, root
-    of the squared deviations)): no sum can overflow or cancel, contributions of 1e30 or 1e-30
+    Golub and LeVeque's pairwise update (a `lax.reduce` whose elements are (count, mean, RMS
+    deviation)): no sum can overflow or cancel, contributions of 1e30 or 1e-30
     are fine in float32, and a constant batch has exactly its value as mean and 0 as
     deviation. One pass also matters for compilation: XLA fuses the computation of `values`
     into the reduction, and a second pass would compile that computation a second time.
