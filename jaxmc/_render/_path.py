@@ -67,6 +67,10 @@ DEFAULT_RR_DEPTH = {"mitsuba": 5, "pbrt": 2, "albedo": 1, "none": 1}
 DEFAULT_RR = {"path": "mitsuba", "implicit": "albedo", "distribution": "none"}
 _LIGHT_DIMENSION = 3
 _MITSUBA_MAX_SURVIVAL = 0.95
+_SAMPLE_BLOCK = 4
+"""Samples per pixel per step of a pass's loop over its run-time sample count."""
+_SHARED_PASS = 64
+"""Passes of up to this many samples per pixel share one compiled program."""
 
 
 def _has_lights(scene: Scene) -> bool:
@@ -425,10 +429,18 @@ def render_path(
     points, continues = _resolve_points(points, integrator)
     passes = samples_per_pixel // samples_per_pass
     dtype = scene.camera.to_world.dtype
+    # A point set that continues its sequence (`start`) is evaluated in blocks of
+    # `_SAMPLE_BLOCK` samples per pixel under a loop whose trip count is a run-time value, so
+    # one compiled program serves every `samples_per_pass`; other point sets (stratified
+    # designs) need the whole pass at once and compile one program per pass size.
+    # Passes of up to `_SHARED_PASS` samples share one program (more: one per size).
+    block = _SAMPLE_BLOCK if continues else samples_per_pass
+    num_blocks = -(-max(samples_per_pass, _SHARED_PASS) // block) if continues else 1
     options = (
         integrator, max_depth, rr, rr_depth, float(threshold), branching, points,
-        samples_per_pass, chunk_pixels, dtype, resolve_mesh(mesh),
+        block, num_blocks, chunk_pixels, dtype, resolve_mesh(mesh),
     )  # fmt: skip
+    count = jnp.asarray(samples_per_pass, jnp.uint32)
     total = None
     steps = range(passes)
     if progress:
@@ -441,7 +453,9 @@ def render_path(
         else:
             pass_key, start = jax.random.fold_in(key, index), 0
         began = time.perf_counter()
-        estimate = _render_pass(scene, pass_key, jnp.asarray(start, jnp.uint32), *options)
+        estimate = _render_pass(
+            scene, pass_key, jnp.asarray(start, jnp.uint32), count, *options
+        )  # fmt: skip
         if on_pass is not None:
             jax.block_until_ready(estimate)
             on_pass(index, time.perf_counter() - began)
@@ -450,11 +464,17 @@ def render_path(
 
 
 def _render_pass_impl(
-    scene, key, start, integrator, max_depth, rr, rr_depth, threshold, branching, points, spp,
-    chunk_pixels, dtype, mesh,
+    scene, key, start, count, integrator, max_depth, rr, rr_depth, threshold, branching, points,
+    block, num_blocks, chunk_pixels, dtype, mesh,
 ):  # fmt: skip
-    from ..estimators import from_contributions
-    from ._camera import pixel_coordinates
+    """One pass: `count` (run-time) samples per pixel from index `start` of each pixel's stream.
+
+    For a point set with `start`, up to `num_blocks` steps of `block` samples per pixel are
+    evaluated (steps from `count` on are skipped, the last step's surplus rows are masked out)
+    and merged with `combine`, so the program does not depend on `count <= num_blocks * block`;
+    otherwise `count == block` samples are drawn at once.
+    """
+    from ..estimators import Estimate, combine, from_contributions
 
     camera = scene.camera
     dimension = path_dimension(
@@ -464,23 +484,47 @@ def _render_pass_impl(
         scene, integrator=integrator, max_depth=max_depth, rr=rr, rr_depth=rr_depth,
         branching=branching, threshold=threshold,
     )  # fmt: skip
-    pixels = pixel_coordinates(camera)
-    indices = jnp.arange(pixels.shape[0], dtype=jnp.uint32)
+    # Pixel coordinates from an iota (as `pixel_coordinates`, row-major) rather than a
+    # (num_pixels, 2) constant embedded in the program.
+    indices = jnp.arange(camera.num_pixels, dtype=jnp.uint32)
+    pixels = jnp.stack(
+        [(indices % camera.width).astype(jnp.int32), (indices // camera.width).astype(jnp.int32)],
+        axis=1,
+    )
     continues = _resolve_points(points, integrator)[1]
+
+    def block_estimate(pixel, pixel_key, first, mask=None):
+        if continues:
+            u = points(pixel_key, block, dimension, start=first, dtype=dtype)
+        else:
+            u = points(pixel_key, block, dimension, dtype=dtype)
+        values = jax.vmap(lambda row: integrand(pixel, row))(u)
+        return from_contributions(values, mask)
 
     def pixel_estimate(inputs):
         pixel, index = inputs
         pixel_key = jax.random.fold_in(key, index)
-        if continues:
-            u = points(pixel_key, spp, dimension, start=start, dtype=dtype)
-        else:
-            u = points(pixel_key, spp, dimension, dtype=dtype)
-        values = jax.vmap(lambda row: integrand(pixel, row))(u)
-        return from_contributions(values)
+        if not continues:
+            return block_estimate(pixel, pixel_key, start)
+        offsets = jnp.arange(block, dtype=jnp.uint32)
+
+        def step(total, done):
+            def run(total):
+                mask = done + offsets < count
+                return combine(total, block_estimate(pixel, pixel_key, start + done, mask))
+
+            # Steps past `count` are skipped (`cond` on an unbatched predicate); a `scan` of
+            # static length rather than a `while_loop`, so that the pass stays differentiable.
+            return jax.lax.cond(done < count, run, lambda total: total, total), None
+
+        zero, channels = jnp.zeros((), dtype), jnp.zeros(3, dtype)
+        empty = Estimate(channels, channels, zero, zero, zero)
+        firsts = jnp.arange(num_blocks, dtype=jnp.uint32) * jnp.uint32(block)
+        return jax.lax.scan(step, empty, firsts)[0]
 
     estimates = map_pixels(pixel_estimate, (pixels, indices), mesh, chunk_pixels)
     shape = (camera.height, camera.width)
     return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
 
 
-_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(3, 14)))
+_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(4, 16)))
