@@ -329,7 +329,7 @@ def _chunk_estimate(
     scale = jax.lax.stop_gradient(
         _power_of_two_scale(running.standard_deviation.reshape(replicates, -1))
     )
-    first, second, low, high, invalid, _ = row_statistics(flat, rows, shift, 1.0 / scale)
+    first, second, low, high, invalid = row_statistics(flat, rows, shift, 1.0 / scale)
     mean = shift + scale * (first / safe_n)
     squares = jnp.maximum(second - first * (first / safe_n), 0.0)
     deviation = scale * jnp.sqrt(squares / jnp.maximum(n - 1.0, 1.0))
@@ -359,13 +359,10 @@ def _chunk_estimate(
 
 def _program(plan: _Plan, point_set, function, mesh, key, constants) -> Estimate:
     """The whole stream of one `integrate` call, as one traceable function of (key, constants)."""
-    from . import points as point_sets
-
     replicates, per_chunk = plan.replicates, plan.per_chunk
     contribution = lambda u: function(constants, u)  # noqa: E731
     options = {"total": plan.per_replicate} if plan.finite_design else {}
     replicate_keys = jax.random.split(key, replicates) if replicates > 1 else key[None]
-    del point_sets
 
     def values_at(start) -> Array:
         """Contributions of indices [start, start + per_chunk), each replicate: (R, n, *ch)."""

@@ -1,7 +1,5 @@
 """The `Estimate` pytree: a Monte Carlo mean with its error, and the merge rule for batches."""
 
-import functools
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -159,14 +157,13 @@ def _power_of_two_scale(magnitude: Array) -> Array:
 
 
 def row_statistics(
-    values: Array, rows: Array, shift: Array, inverse_scale: Array, *, extremes: bool = True
-) -> tuple[Array, ...]:
+    values: Array, rows: Array, shift: Array, inverse_scale: Array
+) -> tuple[Array, Array, Array, Array, Array]:
     """One fused pass over the rows (axis -2) of `values` (..., n, C).
 
     With `clean` the values where finite and 0 elsewhere, and d = (clean - shift) * inverse_scale
-    on the rows marked in `rows` (n,), returns (sum d, sum d^2) of shape (..., C) and, with
-    `extremes`, also (min clean, max clean) (..., C), the number of marked rows holding a
-    non-finite value (...,) and the number of marked rows (...,).
+    on the rows marked in `rows` (n,), returns (sum d, sum d^2, min clean, max clean), each of
+    shape (..., C), and the number of marked rows holding a non-finite value, (...,).
 
     They are one variadic `lax.reduce`, which XLA:CPU emits as one loop and compiles in
     milliseconds; separate reductions each go through XLA's tree-reduction rewrite and cost
@@ -174,7 +171,7 @@ def row_statistics(
     Differentiable in `values`, `shift` and `inverse_scale` (min and max have zero tangents:
     callers use them for scales and for detecting constants, not as values to differentiate).
     """
-    return _row_statistics(extremes, values, shift, inverse_scale, rows)
+    return _row_statistics(values, shift, inverse_scale, rows)
 
 
 def _deviations(values, shift, inverse_scale, rows):
@@ -187,41 +184,39 @@ def _deviations(values, shift, inverse_scale, rows):
     return marked, finite, clean, deviations
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _row_statistics(extremes, values, shift, inverse_scale, rows):
+@jax.custom_jvp
+def _row_statistics(values, shift, inverse_scale, rows):
     dtype = values.dtype
     marked, finite, clean, deviations = _deviations(values, shift, inverse_scale, rows)
     zero = jnp.zeros((), dtype)
-    operands = [deviations, deviations * deviations]
-    initial = [zero, zero]
-    if extremes:
-        inf = jnp.asarray(jnp.inf, dtype)
-        bad = jnp.any(~finite, axis=-1, keepdims=True) & marked
-        operands += [
-            jnp.where(marked, clean, inf),
-            jnp.where(marked, clean, -inf),
-            jnp.broadcast_to(bad, values.shape).astype(dtype),
-            jnp.broadcast_to(marked, values.shape).astype(dtype),
-        ]
-        initial += [inf, -inf, zero, zero]
+    inf = jnp.asarray(jnp.inf, dtype)
+    bad = jnp.any(~finite, axis=-1, keepdims=True) & marked
+    operands = (
+        deviations,
+        deviations * deviations,
+        jnp.where(marked, clean, inf),
+        jnp.where(marked, clean, -inf),
+        jnp.broadcast_to(bad, values.shape).astype(dtype),
+    )
 
     def merge(a, b):
-        sums = (a[0] + b[0], a[1] + b[1])
-        if not extremes:
-            return sums
-        return sums + (jnp.minimum(a[2], b[2]), jnp.maximum(a[3], b[3]), a[4] + b[4], a[5] + b[5])
+        return (
+            a[0] + b[0],
+            a[1] + b[1],
+            jnp.minimum(a[2], b[2]),
+            jnp.maximum(a[3], b[3]),
+            a[4] + b[4],
+        )
 
-    out = jax.lax.reduce(tuple(operands), tuple(initial), merge, (values.ndim - 2,))
-    if extremes:
-        return out[:4] + (out[4][..., 0], out[5][..., 0])
-    return out
+    out = jax.lax.reduce(operands, (zero, zero, inf, -inf, zero), merge, (values.ndim - 2,))
+    return out[:4] + (out[4][..., 0],)
 
 
 @_row_statistics.defjvp
-def _row_statistics_jvp(extremes, primals, tangents):
+def _row_statistics_jvp(primals, tangents):
     values, shift, inverse_scale, rows = primals
     d_values, d_shift, d_inverse_scale, _ = tangents
-    out = _row_statistics(extremes, values, shift, inverse_scale, rows)
+    out = _row_statistics(values, shift, inverse_scale, rows)
     marked, finite, clean, deviations = _deviations(values, shift, inverse_scale, rows)
     # Plain (transposable) sums: only traced when differentiating.
     d_deviations = jnp.where(
@@ -234,9 +229,7 @@ def _row_statistics_jvp(extremes, primals, tangents):
     d_out = (
         jnp.sum(d_deviations, axis=axis),
         jnp.sum(2.0 * deviations * d_deviations, axis=axis),
-    )
-    if extremes:
-        d_out += tuple(jnp.zeros_like(x) for x in out[2:])
+    ) + tuple(jnp.zeros_like(x) for x in out[2:])
     return out, d_out
 
 
