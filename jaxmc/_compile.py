@@ -11,10 +11,12 @@ Python function object (and `jit`'s jaxpr objects), which a new closure never hi
 
 from __future__ import annotations
 
+import collections
+import functools
 import os
 import pathlib
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -23,14 +25,25 @@ from jax.extend import core as jax_core
 ENVIRONMENT_VARIABLE = "JAXMC_COMPILATION_CACHE"
 
 
-def hoist_constants(function: Callable, example: Any) -> tuple[Callable, list, Any]:
+class Hoisted(NamedTuple):
+    """A traced function with its constants lifted out (see `hoist_constants`)."""
+
+    evaluate: Callable
+    constants: list
+    output: Any
+    key: Any
+
+
+def hoist_constants(function: Callable, example: Any) -> Hoisted:
     """`function` traced once at `example` (a `jax.ShapeDtypeStruct` or array).
 
-    Returns `(evaluate, constants, output)`: `evaluate(constants, x)` computes `function(x)`
-    (one output, any pytree is not supported: an array), `constants` are the values the trace
-    captured — closed-over arrays and the top-level floating-point scalar literals — and
+    Returns `Hoisted(evaluate, constants, output, key)`: `evaluate(constants, x)` computes
+    `function(x)` (one output array; pytrees are not supported), `constants` are the values the
+    trace captured — closed-over arrays and the top-level floating-point scalar literals — and
     `output` the `ShapeDtypeStruct` of the result. Integer and boolean literals stay in the
-    program (they are indices and shapes XLA should see).
+    program (they are indices and shapes XLA should see). `key` is `structural_key` of the
+    program `evaluate` runs (None when it has none): two functions with equal keys compute the
+    same thing from the same constants.
     """
     closed = jax.make_jaxpr(function)(example)
     jaxpr = closed.jaxpr
@@ -60,7 +73,136 @@ def hoist_constants(function: Callable, example: Any) -> tuple[Callable, list, A
     def evaluate(constants, x):
         return evaluate_jaxpr(*constants, x)[0]
 
-    return evaluate, values, jax.ShapeDtypeStruct(out.shape, out.dtype)
+    output = jax.ShapeDtypeStruct(out.shape, out.dtype)
+    key = None if closed.effects else structural_key(opened)
+    return Hoisted(evaluate, values, output, key)
+
+
+class _Unkeyable(Exception):
+    pass
+
+
+def structural_key(jaxpr) -> tuple | None:
+    """A hashable value that determines what `jaxpr` computes (given its inputs), or None.
+
+    Built from the equations themselves (primitive, every parameter, variables numbered in
+    order), not from the printed form, which leaves parameters out. Nested jaxprs are keyed the
+    same way; their captured constants by value when they are small NumPy/JAX arrays. Python
+    callables among the parameters (a `custom_jvp` rule, a callback) are keyed by identity and
+    held by the key, so a new closure is a new key and an id is never reused while the key
+    lives. None when a parameter cannot be keyed safely (a large nested constant, a tracer,
+    an unhashable object without a value); callers then simply do not reuse anything.
+    """
+    try:
+        return _key_jaxpr(jaxpr)
+    except _Unkeyable:
+        return None
+
+
+def structural_value_key(value) -> Any:
+    """`structural_key`'s rule for one parameter value (a function, partial, array...), or None."""
+    try:
+        return _key_value(value)
+    except _Unkeyable:
+        return None
+
+
+_MAX_KEYED_CONSTANT = 4096  # elements; larger nested constants make a call unkeyed
+
+
+def _key_array(value) -> tuple:
+    if isinstance(value, jax.core.Tracer):
+        raise _Unkeyable
+    array = np.asarray(value)
+    if array.size > _MAX_KEYED_CONSTANT or array.dtype == object:
+        raise _Unkeyable
+    return ("array", array.dtype.str, array.shape, array.tobytes())
+
+
+def _key_value(value) -> Any:
+    if isinstance(value, jax_core.ClosedJaxpr):
+        return ("closed", _key_jaxpr(value.jaxpr), tuple(_key_array(c) for c in value.consts))
+    if isinstance(value, jax_core.Jaxpr):
+        return ("jaxpr", _key_jaxpr(value))
+    if isinstance(value, (tuple, list)):
+        return (type(value).__name__, tuple(_key_value(v) for v in value))
+    if isinstance(value, dict):
+        return ("dict", tuple(sorted((k, _key_value(v)) for k, v in value.items())))
+    if isinstance(value, (np.ndarray, jax.Array)) or isinstance(value, np.generic):
+        return _key_array(value)
+    if isinstance(value, functools.partial):
+        return (
+            "partial",
+            _key_value(value.func),
+            _key_value(value.args),
+            _key_value(value.keywords),
+        )
+    wrapped = getattr(value, "f", None)  # a `linear_util.WrappedFun` (custom_jvp rules)
+    if wrapped is not None and callable(wrapped) and not callable(value):
+        return ("wrapped", _key_value(wrapped), repr(getattr(value, "transforms", ())))
+    try:
+        hash(value)
+    except TypeError:
+        raise _Unkeyable from None
+    # Hashable parameters (ints, dtypes, enums, shardings, functions by identity) as themselves.
+    return (type(value), value)
+
+
+def _key_jaxpr(jaxpr) -> tuple:
+    numbers: dict = {}
+
+    def var(v):
+        if isinstance(v, jax_core.Literal):
+            return ("literal", _key_array(v.val), str(v.aval))
+        if v not in numbers:
+            numbers[v] = len(numbers)
+        return (numbers[v], str(v.aval))
+
+    head = (tuple(var(v) for v in jaxpr.constvars), tuple(var(v) for v in jaxpr.invars))
+    eqns = tuple(
+        (
+            eqn.primitive.name,
+            tuple(var(v) for v in eqn.invars),
+            tuple(var(v) for v in eqn.outvars),
+            tuple(sorted((name, _key_value(value)) for name, value in eqn.params.items())),
+        )
+        for eqn in jaxpr.eqns
+    )
+    return head + (eqns, tuple(var(v) for v in jaxpr.outvars))
+
+
+class ProgramCache:
+    """A small LRU of jitted programs keyed on `structural_key`s (see `integrate`).
+
+    JAX's in-process caches are keyed on the Python function object, so a loop that builds a
+    new closure per call retraces, lowers and compiles (or reads the persistent cache) every
+    time. Keyed on the integrand's structure instead, with its constants as arguments, a
+    repeated call reuses one `jax.jit` object and so JAX's own dispatch cache.
+    """
+
+    def __init__(self, size: int = 64):
+        self.size = size
+        self._entries: collections.OrderedDict = collections.OrderedDict()
+
+    def get(self, key, build: Callable[[], Callable]) -> Callable:
+        if key is None:
+            return build()
+        try:
+            entry = self._entries.pop(key)
+        except KeyError:
+            entry = build()
+        except TypeError:  # an unhashable part of the key: nothing is reused
+            return build()
+        self._entries[key] = entry
+        while len(self._entries) > self.size:
+            self._entries.popitem(last=False)
+        return entry
+
+    def clear(self) -> None:
+        self._entries.clear()
+
+    def __len__(self) -> int:
+        return len(self._entries)
 
 
 def default_cache_dir() -> pathlib.Path:

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from ._compile import hoist_constants
+from ._compile import ProgramCache, hoist_constants, structural_value_key
 from ._estimators._contribution import (
     Contribution,
     _check_distribution,
@@ -238,7 +238,7 @@ def integrate(
     # The integrand is traced once, here; the program below evaluates its jaxpr with the
     # constants it captured (and its floating-point literals) as arguments, so that a loop that
     # builds a new closure per parameter value lowers to the same program every time.
-    function, constants, output = hoist_constants(
+    function, constants, output, structure = hoist_constants(
         contribution, jax.ShapeDtypeStruct((contribution.dimension,), _default_float())
     )
     if not jnp.issubdtype(output.dtype, jnp.floating):
@@ -266,13 +266,32 @@ def integrate(
         rtol=float(rtol),
         min_samples=None if min_samples is None else max(int(min_samples), 1),
     )
-    program = functools.partial(_program, plan, point_set, function, mesh)
     # One compiled program per call (not one per loop and branch, as eager `lax` control flow
-    # would give); under an outer `jit` it is inlined.
+    # would give); under an outer `jit` it is inlined. A later call whose integrand has the
+    # same structure (a new closure over other constants: a parameter sweep) reuses the jitted
+    # program: nothing is traced, lowered or compiled again.
+    program = _PROGRAMS.get(
+        _program_key(plan, point_set, structure, mesh),
+        lambda: jax.jit(functools.partial(_program, plan, point_set, function, mesh)),
+    )
     with warnings.catch_warnings():
         # Warned above, with the numbers a user chose; the point set would repeat it per chunk.
         warnings.filterwarnings("ignore", message="The balance properties of Sobol")
-        return jax.jit(program)(key, constants)
+        return program(key, constants)
+
+
+# Jitted `integrate` programs by structure: see `jaxmc._compile.ProgramCache`.
+_PROGRAMS = ProgramCache()
+
+
+def _program_key(plan, point_set, structure, mesh):
+    """The cache key of an `integrate` program, or None (not reused) when a part is unkeyable."""
+    if structure is None:
+        return None
+    points_key = structural_value_key(point_set)
+    if points_key is None:
+        return None
+    return (plan, points_key, structure, mesh)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -22,7 +22,7 @@ def test_hoisted_function_equals_the_original_and_differentiates():
         return jnp.exp(-a * x[0]) * jnp.sum(table * x) + jnp.clip(x[1], 0.0, a)
 
     x = jnp.asarray([0.3, 0.9, 0.2])
-    evaluate, constants, output = hoist_constants(f, x)
+    evaluate, constants, output, _ = hoist_constants(f, x)
     assert output.shape == () and output.dtype == x.dtype
     # The array, -a and both clip bounds are arguments now; integer literals stay.
     assert len(constants) >= 4
@@ -110,3 +110,53 @@ def test_gradient_through_integrate(key, mode):
         **kwargs,
     ).mean  # fmt: skip
     np.testing.assert_allclose(gradient, derivative, rtol=1e-4)
+
+
+def test_structurally_equal_integrands_share_one_program(key):
+    """A sweep that builds a new closure per value reuses one jitted program (its constants are
+    arguments); another structure, an integer global or a changed nested array gets its own,
+    and every result follows its own integrand."""
+    from jaxmc._integrate import _PROGRAMS
+
+    _PROGRAMS.clear()
+    for a in (0.5, 1.5, 2.5):
+        f = lambda u: jnp.exp(-a * u[0])  # noqa: E731
+        mean = float(jaxmc.integrate(f, 2**12, key=key, dimension=1).mean)
+        assert abs(mean - (1 - np.exp(-a)) / a) < 0.02
+    assert len(_PROGRAMS) == 1
+    sine = float(jaxmc.integrate(lambda u: jnp.sin(u[0]), 2**12, key=key, dimension=1).mean)
+    cosine = float(jaxmc.integrate(lambda u: jnp.cos(u[0]), 2**12, key=key, dimension=1).mean)
+    assert abs(sine - (1 - np.cos(1))) < 0.02 and abs(cosine - np.sin(1)) < 0.02
+    assert len(_PROGRAMS) == 3
+    for power in (1, 2, 3):  # integer literals are part of the structure
+        mean = float(jaxmc.integrate(lambda u: u[0] ** power, 2**12, key=key, dimension=1).mean)
+        assert abs(mean - 1 / (power + 1)) < 0.02, power
+    table = np.zeros(8, np.float32)
+    for level in (1.0, 2.0):  # a captured array: an argument, read anew every call
+        table[:] = level
+        f = lambda u: jnp.asarray(table)[(u[0] * 8).astype(int)]  # noqa: E731
+        assert float(jaxmc.integrate(f, 2**10, key=key, dimension=1).mean) == level
+
+
+def test_structural_key_tells_programs_apart():
+    from jaxmc._compile import structural_key
+
+    def key_of(f):
+        return structural_key(jax.make_jaxpr(f)(jnp.ones(2)).jaxpr)
+
+    def with_rule(scale):
+        @jax.custom_jvp
+        def g(x):
+            return jnp.sin(x)
+
+        g.defjvp(lambda p, t: (g(p[0]), scale * t[0]))
+        return lambda x: g(x[0])
+
+    assert key_of(lambda x: jnp.sin(x[0])) == key_of(lambda x: jnp.sin(x[0]))
+    assert key_of(lambda x: jnp.sin(x[0])) != key_of(lambda x: jnp.cos(x[0]))
+    assert key_of(lambda x: x[0] ** 2) != key_of(lambda x: x[0] ** 3)
+    assert key_of(lambda x: x[0] + 1.0) != key_of(lambda x: x[0] + 2.0)  # literals (unhoisted)
+    # Two custom_jvp functions with the same primal but different rules never share a key.
+    assert key_of(with_rule(1.0)) != key_of(with_rule(2.0))
+    # A callback (an effect) is never keyed by hoist_constants.
+    assert hoist_constants(lambda x: jax.debug.print("{}", x) or x[0], jnp.ones(2)).key is None

@@ -316,16 +316,41 @@ def test_fit_is_traceable_and_checks_its_input(key):
         learn.fit(lambda x: x, grid, key=key, mode="closed_form", num_samples=16)
     with pytest.raises(TypeError, match="JAX key"):
         learn.fit(_bump, grid, key=0)
-    with pytest.raises(Exception, match="NaN or infinity"):
-        learn.fit(
-            lambda x: jnp.where(x[0] > 0.5, jnp.nan, 1.0),
-            grid,
-            key=key,
-            mode="closed_form",
-            num_samples=64,
-            rounds=1,
-            closed_form_steps=1,
+    nan_half = lambda x: jnp.where(x[0] > 0.5, jnp.nan, 1.0)  # noqa: E731
+    settings = dict(key=key, mode="closed_form", num_samples=64, rounds=1, closed_form_steps=1)
+    with pytest.raises(ValueError, match="NaN or infinity"):
+        learn.fit(nan_half, grid, **settings)
+    # Under jit it cannot raise: the count and `success` say what happened, nothing is NaN.
+    result = jax.jit(lambda: learn.fit(nan_half, grid, **settings))()
+    assert int(result.num_invalid_evaluations) > 0 and not bool(result.success)
+    assert np.isfinite(float(result.estimate.mean))
+    clean = learn.fit(lambda x: 1.0 + 0 * x[0], grid, **settings)
+    assert int(clean.num_invalid_evaluations) == 0 and bool(clean.success)
+
+
+def test_fit_program_has_no_host_callback(key):
+    """JAX never writes a program with a host callback to its persistent compilation cache, so
+    the fit program must not contain one (it used to: `eqx.error_if` on integrand values)."""
+    family = learn.TruncatedNormalMixture.init(jax.random.key(1), 2, 2)
+    for mode in ("deterministic", "closed_form", "stochastic"):
+        text = (
+            jax.jit(
+                lambda k, mode=mode: learn.fit(
+                    _bump,
+                    family,
+                    key=k,
+                    mode=mode,
+                    num_steps=3,
+                    closed_form_steps=1 if mode == "closed_form" else None,
+                    num_samples=64,
+                    rounds=1,
+                    max_steps=3,
+                )
+            )
+            .lower(key)
+            .as_text()
         )
+        assert "callback" not in text, mode
 
 
 def test_inverse_cdf_bisection_does_not_raise_at_the_ends(key):
@@ -347,3 +372,24 @@ def test_inverse_cdf_bisection_does_not_raise_at_the_ends(key):
     samples = jax.vmap(lambda v: inverse.sample(v[None]))(u)
     expected = jax.vmap(lambda v: grid.sample(v[None])[0])(u)
     np.testing.assert_allclose(samples.reshape(-1), expected, atol=1e-5)
+
+
+def test_fit_sweep_reuses_one_program_and_follows_the_parameter(key):
+    """A new closure per parameter value lowers to one fit program (its constants are
+    arguments), and each fit still integrates its own integrand."""
+    from jaxmc._learn import _fit
+
+    family = learn.TruncatedNormalMixture.init(jax.random.key(1), 2, 2)
+    before = len(_fit._INTEGRANDS)
+    for centre in (0.3, 0.6):
+        f = lambda x: jnp.exp(-jnp.sum((x - centre) ** 2) / 0.05)  # noqa: E731
+        result = learn.fit(f, family, key=key, num_samples=512, rounds=1, max_steps=20)
+        width = np.sqrt(0.05)
+        one = (
+            np.sqrt(np.pi * 0.05)
+            / 2
+            * (float(erf((1 - centre) / width)) + float(erf(centre / width)))
+        )
+        error = float(result.estimate.standard_error)
+        assert abs(float(result.estimate.mean) - one**2) < 5 * error, centre
+    assert len(_fit._INTEGRANDS) == before + 1

@@ -1,5 +1,6 @@
 """`fit`: learn an importance distribution for an integrand, then validate it on fresh samples."""
 
+import functools
 import math
 from collections.abc import Callable
 from typing import Any
@@ -11,6 +12,7 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array
 
+from .._compile import ProgramCache, hoist_constants
 from .._distributions._base import AbstractDistribution
 from .._estimators._estimate import Estimate, from_contributions
 from .._points._common import check_key
@@ -50,6 +52,10 @@ class FitResult(eqx.Module):
             (1 for a perfect sampler).
         num_evaluations: integrand evaluations spent on training (surveys or steps).
         num_validation_evaluations: evaluations spent on validation (fitted plus baseline).
+        num_invalid_evaluations: integrand values (training and validation) that were NaN or
+            infinite. An eager `fit` raises when it is not 0; under `jit`/`vmap` it cannot, so
+            these values enter the fit and its statistics as 0, `success` is False, and the
+            count says why.
     """
 
     distribution: Defensive
@@ -65,9 +71,10 @@ class FitResult(eqx.Module):
     efficiency: Array
     num_evaluations: Array
     num_validation_evaluations: Array
+    num_invalid_evaluations: Array
 
 
-def _evaluate(integrand: Callable, x: Array) -> Array:
+def _evaluate(integrand: Callable, x: Array) -> tuple[Array, Array]:
     values = jax.vmap(integrand)(x)
     values = jnp.asarray(values)
     if values.shape != x.shape[:1]:
@@ -76,11 +83,11 @@ def _evaluate(integrand: Callable, x: Array) -> Array:
         )
     if not jnp.issubdtype(values.dtype, jnp.floating):
         values = values.astype(x.dtype if jnp.issubdtype(x.dtype, jnp.floating) else float)
-    return eqx.error_if(
-        values,
-        ~jnp.all(jnp.isfinite(values)),
-        "jaxmc.learn.fit: the integrand returned NaN or infinity at a sample.",
-    )
+    # Not `eqx.error_if`: a host callback keeps JAX from writing the program to its persistent
+    # compilation cache. Non-finite values are counted (and zeroed so that the fit carries on
+    # with finite numbers); `fit` raises on a non-zero count when it returns concretely.
+    finite = jnp.isfinite(values)
+    return jnp.where(finite, values, 0), jnp.sum(~finite, dtype=jnp.int32)
 
 
 def _rbg_keys(key, count: int) -> Array:
@@ -179,7 +186,8 @@ def fit(
 
     Everything is traceable; `fit` under `jax.jit` (integrand and family structure fixed)
     compiles once. The integrand is integrated over the family's measure (Lebesgue on the unit
-    cube, solid angle on the sphere); its values must be real scalars, NaN or infinity raises.
+    cube, solid angle on the sphere); its values must be real scalars, NaN or infinity raises
+    (under `jit`: see `FitResult.num_invalid_evaluations`).
 
     Args:
         integrand: `f(x)` for one sample `x` of the family's shape; returns a scalar.
@@ -232,8 +240,16 @@ def fit(
     dtype = _dtype_of(family)
     prior_model = Defensive(family, prior, defensive).prior
     params0, static = eqx.partition(family, eqx.is_inexact_array)
+    # The integrand traced once, its captured arrays and float literals lifted out: a loop that
+    # fits a new closure per parameter value reuses one compiled fit (the constants are dynamic
+    # arguments; the function standing for a structure is the first one seen with it).
+    example = jax.ShapeDtypeStruct((Defensive(family, prior, defensive).dimension,), dtype)
+    sample_shape = jax.eval_shape(family.sample, example)
+    hoisted = hoist_constants(integrand, sample_shape)
+    evaluate = _INTEGRANDS.get(hoisted.key, lambda: hoisted.evaluate)
     settings = dict(
-        integrand=integrand,
+        integrand=evaluate,
+        constants=hoisted.constants,
         loss_fn=loss_fn,
         points=points,
         num_samples=num_samples,
@@ -254,7 +270,15 @@ def fit(
     )
     # One compiled program for the whole fit (rounds, starts, validation), cached on the
     # integrand and the settings; under an outer `jit` it is inlined.
-    return _fit_jit(params0, key, **settings)
+    result = _fit_jit(params0, key, **settings)
+    invalid = result.num_invalid_evaluations
+    if not isinstance(invalid, jax.core.Tracer) and int(invalid) > 0:
+        raise ValueError(
+            f"jaxmc.learn.fit: the integrand returned NaN or infinity at {int(invalid)} of "
+            f"{int(result.num_evaluations + result.num_validation_evaluations)} samples; "
+            "make it finite on the whole domain (e.g. jnp.where around a singularity)."
+        )
+    return result
 
 
 def _fit(
@@ -262,6 +286,7 @@ def _fit(
     key,
     *,
     integrand,
+    constants,
     loss_fn,
     points,
     num_samples,
@@ -283,6 +308,8 @@ def _fit(
     def build(params) -> Defensive:
         return Defensive(eqx.combine(params, static), prior_model, defensive)
 
+    integrand = functools.partial(integrand, constants)
+
     # Training keys: per round (survey, starts) in deterministic mode, per round or step else.
     train_shape = {"deterministic": (rounds, 2), "closed_form": (rounds,)}.get(mode, (num_steps,))
     keys = _rbg_keys(key, math.prod(train_shape) + 1)
@@ -303,7 +330,7 @@ def _fit(
         trained = _stochastic(*common, optimizer=optimizer, num_steps=num_steps)
     else:
         trained = _closed_form(*common, rounds=rounds, steps=closed_form_steps, static=static)
-    params, history, initial, steps_taken, success, skipped, evaluations = trained
+    params, history, initial, steps_taken, success, skipped, evaluations, invalid = trained
     model = build(params)
 
     # One block of uniforms for the fitted and the baseline samples, and one evaluation of the
@@ -313,7 +340,8 @@ def _fit(
     log_q = jax.vmap(model.log_pdf)(x)
     x0 = jax.vmap(prior_model.sample)(u[num_validation:, : prior_model.dimension])
     log_p0 = jax.vmap(prior_model.log_pdf)(x0)
-    f_both = _evaluate(integrand, jnp.concatenate([x, x0]))
+    f_both, invalid_validation = _evaluate(integrand, jnp.concatenate([x, x0]))
+    invalid = invalid + invalid_validation
     # Both sets of statistics in one batched pass: each reduction over the samples appears once
     # in the program (XLA:CPU compiles every large float reduction into its own kernels).
     relatives, efficiencies, estimates = jax.vmap(_relative_variance)(
@@ -326,7 +354,7 @@ def _fit(
         loss_history=history,
         initial_loss=initial,
         steps=steps_taken,
-        success=success,
+        success=success & (invalid == 0),
         skipped_steps=skipped,
         estimate=estimate,
         relative_variance=relative,
@@ -335,16 +363,22 @@ def _fit(
         efficiency=efficiency,
         num_evaluations=jnp.asarray(evaluations, dtype),
         num_validation_evaluations=jnp.asarray(2 * num_validation, dtype),
+        num_invalid_evaluations=invalid,
     )
 
 
 _fit_jit = eqx.filter_jit(_fit)
+# Integrand functions by structure (`jaxmc._compile.ProgramCache`), so that `_fit_jit`'s cache,
+# keyed on the function object, sees one function per structure.
+_INTEGRANDS = ProgramCache()
 
 
 def _survey(build, params, integrand, points, key, n, dtype):
+    """Samples, integrand values (non-finite ones zeroed), sampling pdf and the non-finite count."""
     model = build(params)
     x, log_p = _draw(model, points, key, n, dtype)
-    return x, _evaluate(integrand, x), jnp.exp(log_p)
+    values, invalid = _evaluate(integrand, x)
+    return x, values, jnp.exp(log_p), invalid
 
 
 def _default_solver(dtype):
@@ -411,7 +445,7 @@ def _deterministic(
 
     def round_(params, round_keys):
         survey_key, start_key = round_keys[0], round_keys[1]
-        x, f_values, p = _survey(build, params, integrand, points, survey_key, n, dtype)
+        x, f_values, p, invalid = _survey(build, params, integrand, points, survey_key, n, dtype)
         params = _pretrain(params, static, x, f_values, p, closed_form_steps)
         args = (x, f_values, p)
         if starts == 1:
@@ -441,27 +475,47 @@ def _deterministic(
             lambda stack, old: jnp.where(improved, stack[best], old), values, params
         )
         final = jnp.where(improved, losses[best], initial)
-        return chosen, (final, initial, steps[best], ok[best] & improved)
+        return chosen, (final, initial, steps[best], ok[best] & improved, invalid)
 
-    params, (history, initial, steps, ok) = jax.lax.scan(round_, params0, key)
-    return params, history, initial, steps, jnp.all(ok), jnp.zeros((), jnp.int32), rounds * n
+    params, (history, initial, steps, ok, invalid) = jax.lax.scan(round_, params0, key)
+    no_steps = jnp.zeros((), jnp.int32)
+    return (
+        params,
+        history,
+        initial,
+        steps,
+        jnp.all(ok),
+        no_steps,
+        rounds * n,
+        jnp.sum(invalid, dtype=jnp.int32),
+    )
 
 
 def _closed_form(
     build, params0, integrand, loss_fn, points, key, n, dtype, *, rounds, steps, static
 ):
     def round_(params, round_key):
-        x, f_values, p = _survey(build, params, integrand, points, round_key, n, dtype)
+        x, f_values, p, invalid = _survey(build, params, integrand, points, round_key, n, dtype)
         updated = _pretrain(params, static, x, f_values, p, steps)
         # Before and after in one batched evaluation: one copy of the loss.
         both = jax.tree.map(lambda old, new: jnp.stack([old, new]), params, updated)
         initial, final = jax.vmap(lambda q: loss_fn(build(q), f_values, x, p))(both)
-        return updated, (final, initial)
+        return updated, (final, initial, invalid)
 
-    params, (history, initial) = jax.lax.scan(round_, params0, key)
+    params, (history, initial, invalid) = jax.lax.scan(round_, params0, key)
     steps_taken = jnp.full((rounds,), steps, jnp.int32)
     ok = jnp.all(jnp.isfinite(history))
-    return params, history, initial, steps_taken, ok, jnp.zeros((), jnp.int32), rounds * n
+    no_steps = jnp.zeros((), jnp.int32)
+    return (
+        params,
+        history,
+        initial,
+        steps_taken,
+        ok,
+        no_steps,
+        rounds * n,
+        jnp.sum(invalid, dtype=jnp.int32),
+    )
 
 
 def _stochastic(build, params0, integrand, loss_fn, points, key, n, dtype, *, optimizer, num_steps):
@@ -476,7 +530,7 @@ def _stochastic(build, params0, integrand, loss_fn, points, key, n, dtype, *, op
     def step(carry, step_key):
         params, state, skipped = carry
         frozen = jax.lax.stop_gradient(params)
-        x, f_values, p = _survey(build, frozen, integrand, points, step_key, n, dtype)
+        x, f_values, p, invalid = _survey(build, frozen, integrand, points, step_key, n, dtype)
 
         def objective(params):
             return loss_fn(build(params), f_values, jax.lax.stop_gradient(x), p)
@@ -492,9 +546,9 @@ def _stochastic(build, params0, integrand, loss_fn, points, key, n, dtype, *, op
             new_params = optax.apply_updates(params, updates)
         params = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_params, params)
         state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_state, state)
-        return (params, state, skipped + (~finite).astype(jnp.int32)), value
+        return (params, state, skipped + (~finite).astype(jnp.int32)), (value, invalid)
 
-    (params, _, skipped), history = jax.lax.scan(
+    (params, _, skipped), (history, invalid) = jax.lax.scan(
         step, (params0, state0, jnp.zeros((), jnp.int32)), key
     )
     return (
@@ -505,4 +559,5 @@ def _stochastic(build, params0, integrand, loss_fn, points, key, n, dtype, *, op
         skipped == 0,
         skipped,
         num_steps * n,
+        jnp.sum(invalid, dtype=jnp.int32),
     )
