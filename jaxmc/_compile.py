@@ -6,7 +6,10 @@ arguments of the compiled program instead of constants inside it. Two closures t
 in such values (a parameter sweep that builds `lambda u: f(u, a)` per `a`) then lower to the
 same program, which JAX's persistent compilation cache — keyed on the lowered program, so never
 stale — compiles once (`enable_compilation_cache`). JAX's in-process caches are keyed on the
-Python function object (and `jit`'s jaxpr objects), which a new closure never hits.
+Python function object (and `jit`'s jaxpr objects), which a new closure never hits, so
+`structural_key` keys a jaxpr on its equations and `ProgramCache` keeps one jitted program per
+key: a repeated call with a new closure of the same structure is then a dispatch, with no
+trace of the program, no lowering and no cache read.
 """
 
 from __future__ import annotations
@@ -221,8 +224,8 @@ def enable_compilation_cache(
 
     The cache is keyed on the lowered program (its HLO, with every captured constant that was
     not hoisted), the compile options and the devices, so a hit is always the same program: a
-    changed integrand, global or constant changes the key. A repeated `jaxmc.integrate` call
-    then costs its tracing and lowering (milliseconds) plus a cache read.
+    changed integrand, global or constant changes the key. A program first compiled in an
+    earlier process is then loaded (a read of milliseconds after its tracing and lowering).
 
     Set `JAXMC_COMPILATION_CACHE=0` in the environment to make this call do nothing (the CLI and
     the examples call it by default). It sets JAX's global options `jax_compilation_cache_dir`

@@ -380,7 +380,7 @@ def test_fit_sweep_reuses_one_program_and_follows_the_parameter(key):
     from jaxmc._learn import _fit
 
     family = learn.TruncatedNormalMixture.init(jax.random.key(1), 2, 2)
-    before = len(_fit._INTEGRANDS)
+    sizes = []
     for centre in (0.3, 0.6):
         f = lambda x: jnp.exp(-jnp.sum((x - centre) ** 2) / 0.05)  # noqa: E731
         result = learn.fit(f, family, key=key, num_samples=512, rounds=1, max_steps=20)
@@ -392,4 +392,5 @@ def test_fit_sweep_reuses_one_program_and_follows_the_parameter(key):
         )
         error = float(result.estimate.standard_error)
         assert abs(float(result.estimate.mean) - one**2) < 5 * error, centre
-    assert len(_fit._INTEGRANDS) == before + 1
+        sizes.append(len(_fit._INTEGRANDS))
+    assert sizes[1] == sizes[0] < _fit._INTEGRANDS.size  # the second found the first entry
