@@ -11,27 +11,15 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from .. import points as points_module
 from .. import warp
-from .._distributions._base import safe_divide
 from .._sharding import map_pixels, resolve_mesh
 from ..estimators import Estimate, from_contributions
-from ..estimators import mis_weights as _mis_weights
 from ._camera import camera_ray, pixel_coordinates
-from ._emitters import emitter_pdf, sample_emitter
 from ._geometry import offset_origin
-from ._scene import (
-    Scene,
-    apply_material,
-    closest_hit,
-    emitted_radiance,
-    material_eval,
-    material_pdf,
-    material_sample,
-    visible,
-)
+from ._nee import LIGHT_DIMENSION, emission_weight, light_sample, vertex
+from ._scene import Scene, closest_hit, emitted_radiance, material_sample
 
 STRATEGIES = ("light", "brdf", "mis")
 """Direct-illumination strategies: light sampling, BRDF sampling, and their MIS combination."""
-_LIGHT_DIMENSION = 3
 
 
 def _check_options(scene: Scene, strategy: str, heuristic: str, light_samples: int) -> None:
@@ -59,14 +47,14 @@ def direct_dimension(scene: Scene, *, strategy: str = "mis", light_samples: int 
     blocks first.
     """
     _check_options(scene, strategy, "balance", light_samples)
-    light = _LIGHT_DIMENSION * light_samples if strategy in ("light", "mis") else 0
+    light = LIGHT_DIMENSION * light_samples if strategy in ("light", "mis") else 0
     brdf = scene.material_dimension if strategy in ("brdf", "mis") else 0
     return light + brdf
 
 
 def _stratify_light_uniforms(u: Array, light_samples: int) -> Array:
     """Block j of k reads u[1] in the jittered stratum [j/k, (j+1)/k) (k x 1 x 1 strata)."""
-    blocks = u.reshape(light_samples, _LIGHT_DIMENSION)
+    blocks = u.reshape(light_samples, LIGHT_DIMENSION)
     strata = jnp.arange(light_samples, dtype=u.dtype)
     first = (strata + blocks[:, 1]) / light_samples
     # Rounding in the top stratum can reach 1.0; the warps expect [0, 1).
@@ -135,56 +123,30 @@ def direct_illumination(
             raise ValueError(f"{name} must have shape (3,), got {value.shape}.")
     if u.shape != (dimension,):
         raise ValueError(f"u must have shape ({dimension},), got {u.shape}.")
-    material_index = jnp.asarray(material_index)
-    frame = warp.coordinate_system(normal)
-    wo = warp.to_local(frame, wo_world)
-    is_delta = apply_material(scene, material_index, lambda m: jnp.asarray(type(m).is_delta))
-    counts = jnp.asarray([float(light_samples), 1.0], dtype)
+    at = vertex(scene, position, normal, wo_world, material_index)
+    mis = strategy == "mis"
+    counts = (float(light_samples), 1.0)
     total = jnp.zeros(3, dtype)
 
     if strategy in ("light", "mis"):
-        light_u = _stratify_light_uniforms(u[: _LIGHT_DIMENSION * light_samples], light_samples)
+        light_u = _stratify_light_uniforms(u[: LIGHT_DIMENSION * light_samples], light_samples)
 
         def light_contribution(block: Array) -> Array:
-            sample = sample_emitter(scene.emitters, position, block)
-            wi = warp.to_local(frame, sample.direction.astype(dtype))
-            f = material_eval(scene, material_index, wo, wi)
-            cosine = jnp.maximum(wi[2], 0.0)
-            seen = visible(scene, position, sample.point.astype(dtype), normal)
-            pdf = sample.pdf.astype(dtype)
-            value = (
-                f * sample.radiance.astype(dtype) * cosine * safe_divide(jnp.ones((), dtype), pdf)
-            )
-            value = jnp.where(seen & (pdf > 0.0), value, 0.0)
-            if strategy == "mis":
-                brdf_pdf = material_pdf(scene, material_index, wo, wi)
-                densities = jnp.stack([pdf, brdf_pdf])
-                weight = _mis_weights(densities, counts, heuristic)[0]
-                # (1/k) sum_j w_l f L cos / p_l: the mean over the blocks supplies the 1/k.
-                value = value * weight
-            return jnp.where(is_delta, jnp.zeros_like(value), value)
+            # (1/k) sum_j w_l f L cos / p_l: the mean over the blocks supplies the 1/k.
+            return light_sample(scene, at, block, mis=mis, counts=counts, heuristic=heuristic)
 
         total = total + jnp.mean(jax.vmap(light_contribution)(light_u), axis=0)
 
     if strategy in ("brdf", "mis"):
         brdf_u = u[dimension - scene.material_dimension :]
-        sample = material_sample(scene, material_index, wo, brdf_u)
-        wi_world = warp.to_world(frame, sample.wi.astype(dtype))
-        origin = offset_origin(position, normal, wi_world)
-        hit = closest_hit(scene, origin, wi_world)
-        emitted = emitted_radiance(scene, hit, wi_world).astype(dtype)
-        value = sample.weight.astype(dtype) * emitted
-        if strategy == "mis":
-            emitter = scene.emitter_of[jnp.maximum(hit.primitive, 0)]
-            on_light = hit.valid & (emitter >= 0)
-            light_pdf = emitter_pdf(
-                scene.emitters, position, jnp.maximum(emitter, 0), hit.position
-            ).astype(dtype)
-            light_pdf = jnp.where(on_light, light_pdf, 0.0)
-            densities = jnp.stack([light_pdf, sample.pdf.astype(dtype)])
-            weight = _mis_weights(densities, counts, heuristic)[1]
-            weight = jnp.where(is_delta | ~on_light, 1.0, weight)
-            value = value * weight
+        sample = material_sample(scene, at.material, at.wo, brdf_u)
+        wi_world = warp.to_world(at.frame, sample.wi.astype(dtype))
+        hit = closest_hit(scene, offset_origin(position, normal, wi_world), wi_world)
+        value = sample.weight.astype(dtype) * emitted_radiance(scene, hit, wi_world).astype(dtype)
+        if mis:
+            value = value * emission_weight(
+                scene, at, hit, sample.pdf, counts=counts, heuristic=heuristic
+            )
         total = total + jnp.where(sample.pdf > 0.0, value, 0.0)
     return total
 
@@ -289,10 +251,10 @@ def _render(
         )
         if light_blocks:
             surface = jnp.stack([group(pixel_key, 1 + j) for j in range(light_blocks)], axis=1)
-            light = rest[:, : _LIGHT_DIMENSION * light_blocks].reshape(spp, light_blocks, 3)
+            light = rest[:, : LIGHT_DIMENSION * light_blocks].reshape(spp, light_blocks, 3)
             light = light.at[:, :, 1:].set(surface)
-            rest = rest.at[:, : _LIGHT_DIMENSION * light_blocks].set(
-                light.reshape(spp, _LIGHT_DIMENSION * light_blocks)
+            rest = rest.at[:, : LIGHT_DIMENSION * light_blocks].set(
+                light.reshape(spp, LIGHT_DIMENSION * light_blocks)
             )
 
         def radiance(film_u, direct_u):

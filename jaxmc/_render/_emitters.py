@@ -685,3 +685,38 @@ def emitted_radiance_along(
 def incident_radiance_function(emitters: AreaEmitters) -> Callable[[Array, Array], Array]:
     """`incident_radiance(origin, direction) -> (3,)` seeing only `emitters` (no occluders)."""
     return lambda origin, direction: emitted_radiance_along(emitters, origin, direction)
+
+
+class LightSampler(eqx.Module):
+    """Light selection, point sampling and its density as one object, so that the two can
+    never be configured differently (next-event estimation samples with `sample` and weighs a
+    BRDF-sampled hit of a light with `pdf`: MIS is only unbiased when they agree).
+
+    Attributes:
+        emitters: the scene's `AreaEmitters` (at least one area light).
+        selection: `"power"` or `"uniform"` (see `selection_distribution`), static.
+        sphere_sampling: `"cone"` or `"area"` (see `sample_emitter`), static.
+    """
+
+    emitters: AreaEmitters
+    selection: str = eqx.field(static=True, default="power")
+    sphere_sampling: str = eqx.field(static=True, default="cone")
+
+    def __check_init__(self):
+        _check_options(self.selection, self.sphere_sampling)
+
+    def sample(self, reference: ArrayLike, u: ArrayLike) -> EmitterSample:
+        """`sample_emitter` with this sampler's options: reference `(3,)`, uniforms `(3,)`;
+        the sample's `pdf` is per unit solid angle at `reference`."""
+        return sample_emitter(
+            self.emitters, reference, u, selection=self.selection,
+            sphere_sampling=self.sphere_sampling,
+        )  # fmt: skip
+
+    def pdf(self, reference: ArrayLike, emitter: ArrayLike, point: ArrayLike) -> Float[Array, ""]:
+        """`emitter_pdf` with this sampler's options: the solid-angle density at `reference`
+        `(3,)` of `point` `(3,)` on global emitter `emitter` (int `()`), shape `()`."""
+        return emitter_pdf(
+            self.emitters, reference, emitter, point, selection=self.selection,
+            sphere_sampling=self.sphere_sampling,
+        )  # fmt: skip

@@ -45,18 +45,9 @@ from ._distribution import (
     distribution_dimension,
     trace_distribution,
 )
-from ._emitters import emitter_pdf, sample_emitter
 from ._geometry import offset_origin
-from ._scene import (
-    Scene,
-    apply_material,
-    closest_hit,
-    emitted_radiance,
-    material_eval,
-    material_pdf,
-    material_sample,
-    visible,
-)
+from ._nee import LIGHT_DIMENSION, emission_weight, light_sample, vertex
+from ._scene import Scene, apply_material, closest_hit, emitted_radiance, material_sample
 
 INTEGRATORS = ("path", "implicit", "distribution")
 """`render_path` integrators: NEE + MIS path tracing, implicit (BRDF-only) paths, distribution
@@ -65,7 +56,6 @@ RUSSIAN_ROULETTE = ("mitsuba", "pbrt", "albedo", "none")
 """Russian roulette rules of `trace_path` (survival by throughput, PBRT's, by albedo, or none)."""
 DEFAULT_RR_DEPTH = {"mitsuba": 5, "pbrt": 2, "albedo": 1, "none": 1}
 DEFAULT_RR = {"path": "mitsuba", "implicit": "albedo", "distribution": "none"}
-_LIGHT_DIMENSION = 3
 _MITSUBA_MAX_SURVIVAL = 0.95
 _SAMPLE_BLOCK = 4
 """Samples per pixel per step of a pass's loop over its run-time sample count."""
@@ -104,7 +94,7 @@ def check_path_options(
 
 def bounce_dimension(scene: Scene, integrator: str = "path") -> int:
     """Uniforms one bounce reads: light (3, `"path"` with lights only), BRDF, roulette (1)."""
-    light = _LIGHT_DIMENSION if integrator == "path" and _has_lights(scene) else 0
+    light = LIGHT_DIMENSION if integrator == "path" and _has_lights(scene) else 0
     return light + scene.material_dimension + 1
 
 
@@ -120,12 +110,6 @@ def path_dimension(
     if integrator == "distribution":
         return 2 + distribution_dimension(scene, max_depth=max_depth, branching=branching)
     return 2 + (max_depth - 1) * bounce_dimension(scene, integrator)
-
-
-def _power_weight(mine: Array, other: Array) -> Array:
-    """Power-heuristic weight mine² / (mine² + other²); 1 where the other density is 0."""
-    mine2, other2 = mine * mine, other * other
-    return jnp.where(other2 > 0.0, safe_divide(mine2, mine2 + other2), 1.0)
 
 
 def trace_path(
@@ -173,7 +157,7 @@ def trace_path(
             f"got {u.shape}."
         )
     nee = integrator == "path" and _has_lights(scene)
-    light_dim = _LIGHT_DIMENSION if nee else 0
+    light_dim = LIGHT_DIMENSION if nee else 0
     material_dim = scene.material_dimension
 
     hit = closest_hit(scene, origin, direction)
@@ -183,29 +167,19 @@ def trace_path(
 
     def bounce(carry, inputs):
         hit, direction, throughput, radiance, alive = carry
-        u_k, vertex = inputs
+        u_k, depth = inputs
         alive = alive & hit.valid
         material = scene.material_of[jnp.maximum(hit.primitive, 0)]
         # A dead path shades a harmless stand-in so no NaN reaches even masked lanes.
         position = jnp.where(alive, hit.position, jnp.zeros_like(hit.position))
         normal = jnp.where(alive, hit.normal, jnp.array([0.0, 0.0, 1.0], dtype))
-        frame = warp.coordinate_system(normal)
-        wo = warp.to_local(frame, -direction)
-        is_delta = apply_material(scene, material, lambda m: jnp.asarray(type(m).is_delta))
+        at = vertex(scene, position, normal, -direction, material)
 
         if nee:
-            light = sample_emitter(scene.emitters, position, u_k[:light_dim])
-            wi = warp.to_local(frame, light.direction.astype(dtype))
-            f = material_eval(scene, material, wo, wi)
-            cosine = jnp.maximum(wi[2], 0.0)
-            light_pdf = light.pdf.astype(dtype)
-            seen = visible(scene, position, light.point.astype(dtype), normal)
-            weight = _power_weight(light_pdf, material_pdf(scene, material, wo, wi))
-            value = f * light.radiance.astype(dtype) * cosine * safe_divide(weight, light_pdf)
-            use = alive & seen & (light_pdf > 0.0) & ~is_delta
-            radiance = radiance + jnp.where(use, throughput * value, 0.0)
+            value = light_sample(scene, at, u_k[:light_dim], mis=True)
+            radiance = radiance + jnp.where(alive, throughput * value, 0.0)
 
-        sample = material_sample(scene, material, wo, u_k[light_dim : light_dim + material_dim])
+        sample = material_sample(scene, material, at.wo, u_k[light_dim : light_dim + material_dim])
         throughput = throughput * sample.weight.astype(dtype)
         alive = alive & (sample.pdf > 0.0)
         survive_u = u_k[-1]
@@ -218,7 +192,7 @@ def trace_path(
             else:
                 bound = apply_material(scene, material, lambda m: m.albedo_bound())
                 q = jnp.clip(jnp.max(bound).astype(dtype), 0.0, 1.0)
-            active = vertex >= rr_depth
+            active = depth >= rr_depth
             survives = survive_u < q
             alive = alive & (~active | survives)
             throughput = jnp.where(
@@ -226,17 +200,11 @@ def trace_path(
             )
         alive = alive & (jnp.max(throughput) > 0.0)
 
-        wi_world = warp.to_world(frame, sample.wi.astype(dtype))
+        wi_world = warp.to_world(at.frame, sample.wi.astype(dtype))
         next_hit = closest_hit(scene, offset_origin(position, normal, wi_world), wi_world)
         emitted = emitted_radiance(scene, next_hit, wi_world).astype(dtype)
         if nee:
-            emitter = scene.emitter_of[jnp.maximum(next_hit.primitive, 0)]
-            on_light = next_hit.valid & (emitter >= 0)
-            light_pdf = emitter_pdf(
-                scene.emitters, position, jnp.maximum(emitter, 0), next_hit.position
-            ).astype(dtype)
-            weight = _power_weight(sample.pdf.astype(dtype), jnp.where(on_light, light_pdf, 0.0))
-            emitted = emitted * jnp.where(is_delta | ~on_light, 1.0, weight)
+            emitted = emitted * emission_weight(scene, at, next_hit, sample.pdf)
         radiance = radiance + jnp.where(alive, throughput * emitted, 0.0)
         return (next_hit, wi_world, throughput, radiance, alive), None
 
