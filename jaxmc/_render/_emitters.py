@@ -30,6 +30,7 @@ from .._warp._planar import (
     square_to_uniform_disk_concentric,
 )
 from .._warp._spherical import square_to_uniform_cone, square_to_uniform_sphere
+from ._geometry import planar_intersect
 
 SELECTIONS = ("power", "uniform")
 SPHERE_SAMPLINGS = ("cone", "area")
@@ -118,18 +119,9 @@ class RectangleLights(eqx.Module):
 
     def intersect(self, origin: Array, direction: Array) -> Float[Array, " num"]:
         """Ray parameter of the hit with each light (either side), inf on a miss; (num,)."""
-
-        def one(corner, edge1, edge2):
-            normal = jnp.cross(edge1, edge2)
-            t = _plane_distance(origin, direction, corner, normal)
-            offset = origin + jnp.where(jnp.isfinite(t), t, 0.0) * direction - corner
-            area_squared = jnp.dot(normal, normal)
-            a = safe_divide(jnp.dot(jnp.cross(offset, edge2), normal), area_squared)
-            b = safe_divide(jnp.dot(jnp.cross(edge1, offset), normal), area_squared)
-            inside = (a >= 0.0) & (a <= 1.0) & (b >= 0.0) & (b <= 1.0)
-            return jnp.where(inside, t, jnp.inf)
-
-        return jax.vmap(one)(self.origin, self.edge1, self.edge2)
+        # The scene geometry's ray-parallelogram test (one implementation of each query).
+        return planar_intersect(self.origin, self.edge1, self.edge2, origin, direction,
+                                triangle=False)[0]  # fmt: skip
 
 
 class TriangleLights(eqx.Module):
@@ -176,20 +168,8 @@ class TriangleLights(eqx.Module):
 
     def intersect(self, origin: Array, direction: Array) -> Float[Array, " num"]:
         """Ray parameter of the hit with each light (Moeller-Trumbore), inf on a miss; (num,)."""
-
-        def one(v0, v1, v2):
-            edge1, edge2 = v1 - v0, v2 - v0
-            p = jnp.cross(direction, edge2)
-            determinant = jnp.dot(edge1, p)
-            offset = origin - v0
-            a = safe_divide(jnp.dot(offset, p), determinant)
-            q = jnp.cross(offset, edge1)
-            b = safe_divide(jnp.dot(direction, q), determinant)
-            t = safe_divide(jnp.dot(edge2, q), determinant)
-            inside = (determinant != 0.0) & (a >= 0.0) & (b >= 0.0) & (a + b <= 1.0) & (t > 0.0)
-            return jnp.where(inside, t, jnp.inf)
-
-        return jax.vmap(one)(self.v0, self.v1, self.v2)
+        return planar_intersect(self.v0, self.v1 - self.v0, self.v2 - self.v0, origin, direction,
+                                triangle=True)[0]  # fmt: skip
 
 
 class DiskLights(eqx.Module):

@@ -115,7 +115,7 @@ class Parallelograms(eqx.Module):
             `(t, coordinates)`: `t` of shape `(num,)` (inf where the ray misses: parallel ray,
             `t <= 0`, or `(a, b)` outside [0, 1]^2) and the surface coordinates `(num, 2)`.
         """
-        return _planar_intersect(
+        return planar_intersect(
             self.origin, self.edge1, self.edge2, origin, direction, triangle=False
         )
 
@@ -154,7 +154,7 @@ class Triangles(eqx.Module):
             `(t, coordinates)`: `t` of shape `(num,)` (inf where missed) and the barycentric
             coordinates `(b1, b2)` of `v1`, `v2`, shape `(num, 2)`.
         """
-        return _planar_intersect(
+        return planar_intersect(
             self.v0, self.v1 - self.v0, self.v2 - self.v0, origin, direction, triangle=True
         )
 
@@ -225,7 +225,13 @@ def _normalize(v: Array) -> Array:
     return jnp.where(norm > 0.0, v / jnp.where(norm > 0.0, norm, 1.0), 0.0)
 
 
-def _planar_intersect(corner, edge1, edge2, origin, direction, *, triangle):
+def planar_intersect(corner, edge1, edge2, origin, direction, *, triangle):
+    """Möller–Trumbore against `num` parallelograms (or triangles) `corner + a edge1 + b edge2`.
+
+    Shapes `(num, 3)` for the primitives, `(3,)` for the ray. Returns the ray parameter `t`
+    `(num,)` (inf on a miss or for `t <= 0`; either side counts) and the coordinates `(a, b)`
+    `(num, 2)`; `triangle` asks for `a + b <= 1` instead of `a, b <= 1`.
+    """
     # Component by component rather than with `jnp.cross` / `jnp.sum(..., axis=-1)` on
     # `(num, 3)` arrays: the same arithmetic (cross products `a1 b2 - a2 b1`, ..., dot products
     # summed x, y, z in order), but batched over rays it is elementwise work on `(rays, num)`
