@@ -15,7 +15,7 @@ importance sampling where the integrand is separable) on the six Genz test famil
 Cuba's difficulty protocol, measures error against sample count and against wall time, and
 writes summary.md (tables), one JSON/CSV/PNG per integrand and overview.png to --out.
 
-  python -m jaxmc render cornell-box --spp 64 --integrator path --sampler sobol --out cornell.png
+  python -m jaxmc render cornell-box --spp 64 --integrator path --points sobol --out cornell.png
 
 path-traces a built-in scene and writes the sRGB PNG, a linear PFM (HDR) and a per-pixel
 standard-error PFM next to it, then prints one line: time, paths per second, image mean.
@@ -23,6 +23,17 @@ standard-error PFM next to it, then prints one line: time, paths per second, ima
 
 SCENES = ("cornell-box", "soft-shadows", "furnace")
 SAMPLERS = ("independent", "stratified", "sobol", "halton")
+
+
+class _DeprecatedAlias(argparse.Action):
+    """Stores into the new option's `dest` and remembers that the old spelling was used."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        namespace.deprecated_options = [
+            *getattr(namespace, "deprecated_options", []),
+            option_string,
+        ]
 
 
 def _budget(text: str) -> int:
@@ -121,7 +132,20 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("scene", choices=SCENES, help="which built-in scene")
     render.add_argument("--spp", type=int, default=64, help="samples per pixel")
     render.add_argument("--integrator", default="path", choices=INTEGRATORS)
-    render.add_argument("--sampler", default="independent", choices=SAMPLERS)
+    render.add_argument(
+        "--points",
+        default="independent",
+        choices=SAMPLERS,
+        help="point set (render_path's points=)",
+    )
+    # The old name of --points, kept working but out of --help.
+    render.add_argument(
+        "--sampler",
+        dest="points",
+        choices=SAMPLERS,
+        action=_DeprecatedAlias,
+        help=argparse.SUPPRESS,
+    )
     render.add_argument("--max-depth", type=int, default=8, help="path vertices (Mitsuba)")
     render.add_argument(
         "--rr", default=None, choices=RUSSIAN_ROULETTE, help="Russian roulette rule"
@@ -147,10 +171,11 @@ def _render(arguments) -> int:
     from . import points, render
 
     width, height = arguments.size if arguments.size else (None, None)
+    # None keeps the scene's own size; the CLI has always rendered the furnace at 64² (not 32²).
     if arguments.scene == "cornell-box":
-        scene = render.cornell_box(width=width or 256, height=height or 256)
+        scene = render.cornell_box(width=width, height=height)
     elif arguments.scene == "soft-shadows":
-        scene = render.soft_shadow_scene(width=width or 256, height=height or 192)
+        scene = render.soft_shadow_scene(width=width, height=height)
     else:
         scene = render.furnace_sphere(width=width or 64, height=height or 64)
     sampler = {
@@ -158,7 +183,9 @@ def _render(arguments) -> int:
         "stratified": points.stratified,
         "sobol": points.sobol,
         "halton": points.halton,
-    }[arguments.sampler]
+    }[arguments.points]
+    for option in getattr(arguments, "deprecated_options", []):
+        print(f"note: {option} is deprecated, use --points", file=sys.stderr)
     out = pathlib.Path(arguments.out)
     if out.suffix.lower() != ".png":
         print(f"--out must end in .png, got {out}", file=sys.stderr)
@@ -195,7 +222,7 @@ def _render(arguments) -> int:
         speed = f"{pixels * per_pass / passes[0] / 1e6:.3f} M paths/s including compilation"
     print(
         f"{arguments.scene} {scene.camera.width}x{scene.camera.height} {arguments.spp} spp "
-        f"{arguments.integrator}/{arguments.sampler}: {seconds:.2f} s, {speed}, "
+        f"{arguments.integrator}/{arguments.points}: {seconds:.2f} s, {speed}, "
         f"image mean {mean.mean(axis=(0, 1)).round(5)}; "
         f"wrote {out}, {out.with_suffix('.pfm')}, {out.stem}_standard_error.pfm"
     )

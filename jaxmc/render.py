@@ -33,6 +33,7 @@ from ._render._image import write_estimate_images as write_estimate_images
 from ._render._image import write_image as write_image
 from ._render._image import write_pfm as write_pfm
 from ._render._image import write_png as write_png
+from ._render._image_mean import image_mean as image_mean
 from ._render._scene import Scene as Scene
 from ._render._scene import SceneObject as SceneObject
 from ._render._scene import apply_material as apply_material
@@ -69,6 +70,7 @@ __all__ = [
     "emitted_radiance",
     "furnace_sphere",
     "icosphere",
+    "image_mean",
     "incident_radiance",
     "look_at",
     "material_eval",

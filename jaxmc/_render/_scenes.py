@@ -6,7 +6,8 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from ._camera import Camera, look_at
+from ._camera import Camera
+from ._camera import look_at as look_at_matrix
 from ._geometry import cube, rectangle, triangle_mesh
 from ._materials import Lambertian
 from ._scene import Scene, SceneObject, build_scene
@@ -102,8 +103,67 @@ def _affine(rows) -> np.ndarray:
     return np.vstack([np.asarray(rows, np.float64), [0.0, 0.0, 0.0, 1.0]])
 
 
+def _scene_camera(
+    default_to_world: np.ndarray,
+    default_fov: float,
+    default_size: tuple[int, int],
+    *,
+    camera: Camera | None,
+    look_at: Sequence[Any] | None,
+    to_world: Any,
+    fov: float | None,
+    width: int | None,
+    height: int | None,
+    dtype,
+) -> Camera:
+    """The built-in scene's camera: `camera` as given, else the default pose and field of view
+    with any of `look_at` / `to_world` / `fov` replacing them, at `width` x `height`."""
+    if camera is not None:
+        if not isinstance(camera, Camera):
+            raise TypeError(f"camera must be a jaxmc.render.Camera, got {type(camera).__name__}.")
+        given = [name for name, value in (("look_at", look_at), ("to_world", to_world),
+                                          ("fov", fov)) if value is not None]  # fmt: skip
+        if given:
+            raise ValueError(
+                f"pass either camera= or {'/'.join(given)}=, not both: a Camera already holds its "
+                "pose and field of view."
+            )
+        for name, value, own in (("width", width, camera.width), ("height", height, camera.height)):
+            if value is not None and value != own:
+                raise ValueError(
+                    f"{name}={value} disagrees with the camera's {name} {own}; the image size "
+                    f"is the camera's (leave {name} out, or build the Camera at that size)."
+                )
+        if camera.to_world.dtype != dtype:
+            raise ValueError(
+                f"the camera's dtype {camera.to_world.dtype} is not the scene's {dtype}; build "
+                f"the Camera with dtype={dtype}."
+            )
+        return camera
+    if look_at is not None and to_world is not None:
+        raise ValueError("pass look_at=(origin, target, up) or to_world=, not both.")
+    if look_at is not None:
+        if len(look_at) != 3:
+            raise ValueError(f"look_at must be (origin, target, up), got {len(look_at)} items.")
+        default_to_world = look_at_matrix(*look_at)
+    elif to_world is not None:
+        default_to_world = to_world
+    width = default_size[0] if width is None else width
+    height = default_size[1] if height is None else height
+    fov = default_fov if fov is None else fov
+    return Camera(default_to_world, fov, width, height, "smaller", dtype=dtype)
+
+
 def cornell_box(
-    *, width: int = 256, height: int = 256, extra_materials: Sequence[Any] = (), dtype=None
+    *,
+    width: int | None = None,
+    height: int | None = None,
+    camera: Camera | None = None,
+    look_at: Sequence[Any] | None = None,
+    to_world: Any = None,
+    fov: float | None = None,
+    extra_materials: Sequence[Any] = (),
+    dtype=None,
 ) -> Scene:
     """Mitsuba 3's `mi.cornell_box()`: 8 shapes (5 walls, the light, 2 boxes; 18 parallelograms).
 
@@ -113,8 +173,15 @@ def cornell_box(
     the smaller axis (Mitsuba renders it at 256 x 256). Shapes keep Mitsuba's names and order.
 
     Args:
-        width: image width in pixels.
-        height: image height in pixels.
+        width: image width in pixels (default 256, or the camera's).
+        height: image height in pixels (default 256, or the camera's).
+        camera: the scene's `Camera`, used as given (then the image size is the camera's; a
+            `width`/`height` that differs from it, or `look_at`/`to_world`/`fov` beside it, is a
+            ValueError). Its dtype must be the scene's.
+        look_at: `(origin, target, up)` of a pinhole camera replacing the default pose (as
+            `jaxmc.render.look_at`); not with `to_world`.
+        to_world: camera-to-world `(4, 4)` transform replacing the default pose (see `Camera`).
+        fov: full field of view in degrees across the smaller image axis, replacing the default.
         extra_materials: materials no shape uses, appended after white, green, red (to make the
             scene carry more kinds, e.g. for benchmarks; see `build_scene`).
         dtype: float dtype of the arrays; None for the default float.
@@ -129,7 +196,10 @@ def cornell_box(
         shape = builder(_affine(rows), dtype=dtype)
         emission = jnp.asarray(CORNELL_BOX_RADIANCE, dtype) if emits else None
         objects.append(SceneObject(name, shape, materials[bsdf], emission))
-    camera = Camera(CORNELL_BOX_CAMERA, CORNELL_BOX_FOV, width, height, "smaller", dtype=dtype)
+    camera = _scene_camera(
+        CORNELL_BOX_CAMERA, CORNELL_BOX_FOV, CORNELL_BOX_SIZE, camera=camera, look_at=look_at,
+        to_world=to_world, fov=fov, width=width, height=height, dtype=dtype,
+    )  # fmt: skip
     return build_scene(objects, camera=camera, extra_materials=extra_materials)
 
 
@@ -139,6 +209,8 @@ def _translate_scale(center, half_sizes, rotation=np.eye(3)) -> np.ndarray:
     matrix[:3, 3] = center
     return matrix
 
+
+_SOFT_SHADOW_CAMERA = look_at_matrix((0, 2.5, 4), (0, 0.4, 0), (0, 1, 0))
 
 # Local +z of a rectangle to world +y (ground, facing up) and to world -y (light, facing down).
 _FACE_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -154,8 +226,12 @@ def soft_shadow_scene(
     occluder_height: float = 1.0,
     ground_material: Any = None,
     occluder_material: Any = None,
-    width: int = 256,
-    height: int = 192,
+    width: int | None = None,
+    height: int | None = None,
+    camera: Camera | None = None,
+    look_at: Sequence[Any] | None = None,
+    to_world: Any = None,
+    fov: float | None = None,
     dtype=None,
 ) -> Scene:
     """A square area light above a square occluder above a ground plane (penumbra studies).
@@ -176,8 +252,15 @@ def soft_shadow_scene(
         occluder_height: the height of the occluder's centre above the ground.
         ground_material: the ground's material (default: grey `Lambertian(0.5)`).
         occluder_material: the occluder's material (default: grey `Lambertian(0.8)`).
-        width: image width in pixels.
-        height: image height in pixels.
+        width: image width in pixels (default 256, or the camera's).
+        height: image height in pixels (default 192, or the camera's).
+        camera: the scene's `Camera`, used as given (then the image size is the camera's; a
+            `width`/`height` that differs from it, or `look_at`/`to_world`/`fov` beside it, is a
+            ValueError). Its dtype must be the scene's.
+        look_at: `(origin, target, up)` of a pinhole camera replacing the default pose (as
+            `jaxmc.render.look_at`); not with `to_world`.
+        to_world: camera-to-world `(4, 4)` transform replacing the default pose (see `Camera`).
+        fov: full field of view in degrees across the smaller image axis, replacing the default.
         dtype: float dtype; None for the default float.
     """
     if not 0.0 < occluder_height < light_height:
@@ -200,7 +283,10 @@ def soft_shadow_scene(
         dtype=dtype,
     )
     radiance = jnp.full((3,), light_power / light_size**2, dtype)
-    camera = Camera(look_at((0, 2.5, 4), (0, 0.4, 0), (0, 1, 0)), 50.0, width, height, dtype=dtype)
+    camera = _scene_camera(
+        _SOFT_SHADOW_CAMERA, 50.0, (256, 192), camera=camera, look_at=look_at,
+        to_world=to_world, fov=fov, width=width, height=height, dtype=dtype,
+    )  # fmt: skip
     return build_scene(
         [
             SceneObject("ground", ground, ground_material),
@@ -255,8 +341,12 @@ def furnace_sphere(
     *,
     radius: float = 1.0,
     subdivisions: int = 2,
-    width: int = 32,
-    height: int = 32,
+    width: int | None = None,
+    height: int | None = None,
+    camera: Camera | None = None,
+    look_at: Sequence[Any] | None = None,
+    to_world: Any = None,
+    fov: float | None = None,
     dtype=None,
 ) -> Scene:
     """A closed furnace: the inside of a diffuse, uniformly emitting sphere.
@@ -273,8 +363,15 @@ def furnace_sphere(
         emission: emitted radiance, scalar or RGB (3,).
         radius: the sphere's radius.
         subdivisions: mesh refinement level.
-        width: image width in pixels.
-        height: image height in pixels.
+        width: image width in pixels (default 32, or the camera's).
+        height: image height in pixels (default 32, or the camera's).
+        camera: the scene's `Camera`, used as given (then the image size is the camera's; a
+            `width`/`height` that differs from it, or `look_at`/`to_world`/`fov` beside it, is a
+            ValueError). Its dtype must be the scene's.
+        look_at: `(origin, target, up)` of a pinhole camera replacing the default pose (as
+            `jaxmc.render.look_at`); not with `to_world`.
+        to_world: camera-to-world `(4, 4)` transform replacing the default pose (see `Camera`).
+        fov: full field of view in degrees across the smaller image axis, replacing the default.
         dtype: float dtype, None for the default float.
     """
     dtype = jnp.zeros((), dtype).dtype
@@ -283,5 +380,8 @@ def furnace_sphere(
     shape = triangle_mesh(radius * vertices, faces[:, ::-1], dtype=dtype)
     material = Lambertian(jnp.broadcast_to(jnp.asarray(albedo, dtype), (3,)))
     radiance = jnp.broadcast_to(jnp.asarray(emission, dtype), (3,))
-    camera = Camera(np.eye(4), 60.0, width, height, dtype=dtype)
+    camera = _scene_camera(
+        np.eye(4), 60.0, (32, 32), camera=camera, look_at=look_at, to_world=to_world, fov=fov,
+        width=width, height=height, dtype=dtype,
+    )  # fmt: skip
     return build_scene([SceneObject("sphere", shape, material, radiance)], camera=camera)
