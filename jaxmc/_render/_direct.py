@@ -3,17 +3,17 @@
 One shading point in, one `(3,)` estimate out; `render_direct` batches it over a camera image.
 """
 
+import dataclasses
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from .. import points as points_module
 from .. import warp
-from .._sharding import map_pixels, resolve_mesh
-from ..estimators import Estimate, from_contributions
-from ._camera import camera_ray, pixel_coordinates
+from ..estimators import Estimate
+from ._camera import camera_ray
+from ._film import render_passes
 from ._geometry import offset_origin
 from ._nee import LIGHT_DIMENSION, emission_weight, light_sample, vertex
 from ._scene import Scene, closest_hit, emitted_radiance, material_sample
@@ -151,6 +151,53 @@ def direct_illumination(
     return total
 
 
+@dataclasses.dataclass(frozen=True)
+class DirectIntegrand:
+    """`render_direct`'s pixel integrand (a `_film.PixelIntegrand`).
+
+    Primary sample space of one camera sample: the film point (2), then the surface
+    coordinates (u[1], u[2]) of each of the k light blocks (2 each), then the k emitter choices
+    (u[0] of each block), then the BRDF uniforms; `direct_illumination` gets them in its own
+    layout. Ordered so that a design that stratifies pairs of coordinates
+    (`padded_stratified`) stratifies the film and every light's surface.
+    """
+
+    strategy: str
+    heuristic: str
+    light_samples: int
+
+    def dimension(self, scene: Scene) -> int:
+        return 2 + direct_dimension(
+            scene, strategy=self.strategy, light_samples=self.light_samples
+        )
+
+    def build(self, scene: Scene) -> Callable[[Array, Array], Array]:
+        camera = scene.camera
+        blocks = self.light_samples if self.strategy in ("light", "mis") else 0
+
+        def integrand(pixel, u):
+            origin, direction = camera_ray(camera, pixel, u[:2])
+            surface = u[2 : 2 + 2 * blocks].reshape(blocks, 2)
+            choice = u[2 + 2 * blocks : 2 + 3 * blocks].reshape(blocks, 1)
+            light_u = jnp.concatenate([choice, surface], axis=1).reshape(-1)
+            direct_u = jnp.concatenate([light_u, u[2 + 3 * blocks :]])
+            hit = closest_hit(scene, origin, direction)
+            seen = emitted_radiance(scene, hit, direction).astype(u.dtype)
+            material = scene.material_of[jnp.maximum(hit.primitive, 0)]
+            # A miss has no surface: shade a harmless stand-in so no NaN enters even the
+            # discarded branch (gradients through `where` would see it).
+            position = jnp.where(hit.valid, hit.position, jnp.zeros_like(hit.position))
+            normal = jnp.where(hit.valid, hit.normal, -direction)
+            reflected = direct_illumination(
+                scene, position, normal, -direction, material, direct_u,
+                strategy=self.strategy, heuristic=self.heuristic,
+                light_samples=self.light_samples,
+            )  # fmt: skip
+            return seen + jnp.where(hit.valid, reflected, 0.0)
+
+        return integrand
+
+
 def render_direct(
     scene: Scene,
     samples_per_pixel: int,
@@ -159,8 +206,11 @@ def render_direct(
     strategy: str = "mis",
     heuristic: str = "balance",
     light_samples: int = 1,
-    points: Callable = points_module.independent,
+    points: Callable | None = None,
+    samples_per_pass: int | None = None,
     chunk_pixels: int = 4096,
+    progress: bool = False,
+    on_pass: Callable[[int, float], None] | None = None,
     mesh=None,
 ) -> Estimate:
     """Direct-lighting image of the scene's camera, as one `Estimate` per pixel.
@@ -168,17 +218,17 @@ def render_direct(
     Each pixel sample traces a primary ray through a box-filtered film point, takes the
     emission it sees directly (emitter front or environment) and adds `direct_illumination` at
     its first hit. The per-pixel integral is over the pixel area (normalised) × the direct
-    uniforms (Lebesgue measure on the unit cube); the estimate is the mean of
-    `samples_per_pixel` contributions, its error from their spread.
+    uniforms (Lebesgue measure on the unit cube, `2 + direct_dimension(...)` coordinates laid
+    out as in `DirectIntegrand`: film, each light's surface coordinates, the emitter choices,
+    the BRDF's); the estimate is the mean of `samples_per_pixel` contributions, its error from
+    their spread.
 
-    Uniforms per pixel: `points(key_p, samples_per_pixel, 2)` for the film position and, for
-    each light block, for the light's surface coordinates (u[1], u[2]), each with its own key
-    and its rows permuted per pixel so that the strata of different groups are paired at random
-    (with `jaxmc.points.stratified` every 2-D group has one sample per cell of an m × m grid,
-    `samples_per_pixel = m²`). Light selection and the BRDF's uniforms are independent
-    (`jax.random.uniform`). For
-    stratified points the reported standard error treats the samples as iid, which
-    over-estimates the true error of a stratified mean (conservative).
+    The film loop is `render_path`'s: per pixel, `points(key_pixel, n, dimension)` drives the
+    whole sample, in passes of `samples_per_pass` merged with `jaxmc.combine`.
+    `jaxmc.points.stratified` is taken as `padded_stratified` (jittered m × m strata for the
+    film and for each light's surface, `samples_per_pass = m²`). For stratified or QMC points
+    the reported standard error treats the samples as iid, which over-estimates the true
+    error of the mean (conservative).
 
     Args:
         scene: the `Scene` with a camera.
@@ -187,15 +237,18 @@ def render_direct(
         strategy: as in `direct_illumination`.
         heuristic: as in `direct_illumination`.
         light_samples: as in `direct_illumination`.
-        points: a point-set function `(key, num_points, dimension) -> (num_points, dimension)`
-            such as `jaxmc.points.independent` or `jaxmc.points.stratified`.
+        points: point-set function `(key, num_points, dimension, ...)`; default
+            `jaxmc.points.independent`.
+        samples_per_pass: samples per pixel per compiled pass (default: all, at most 64).
         chunk_pixels: pixels evaluated together (bounds memory: about
-            `chunk_pixels * samples_per_pixel` rays are alive at once).
+            `chunk_pixels * min(samples_per_pass, 4)` rays are alive at once).
+        progress: show a tqdm bar over passes.
+        on_pass: called as `on_pass(index, seconds)` after each pass, with its wall time.
         mesh: devices to split the pixels over (as in `jaxmc.integrate`: None, `"all"`,
             `"local"`, a sequence of devices or a `jax.sharding.Mesh`). Each device renders a
-            contiguous block of pixels; a pixel's samples depend only on `key` and the pixel's
-            index, so the image does not depend on the device count (up to rounding: see
-            docs/scale.md). The result is replicated on every device.
+            contiguous block of pixels; a pixel's samples depend only on `key`, the pass and the
+            pixel's index, so the image does not depend on the device count (up to rounding:
+            see docs/scale.md). The result is replicated on every device.
 
     Returns:
         `Estimate` with `mean` and `standard_deviation` of shape `(height, width, 3)` and
@@ -204,80 +257,9 @@ def render_direct(
     """
     if scene.camera is None:
         raise ValueError("render_direct needs a scene with a camera.")
-    if not isinstance(samples_per_pixel, int) or samples_per_pixel < 1:
-        raise ValueError(f"samples_per_pixel must be a positive int, got {samples_per_pixel!r}.")
-    if not isinstance(chunk_pixels, int) or chunk_pixels < 1:
-        raise ValueError(f"chunk_pixels must be a positive int, got {chunk_pixels!r}.")
-    dimension = direct_dimension(scene, strategy=strategy, light_samples=light_samples)
     _check_options(scene, strategy, heuristic, light_samples)
-    camera = scene.camera
-    dtype = camera.to_world.dtype
-    if points is points_module.stratified:
-        root = round(samples_per_pixel**0.5)
-        if root * root != samples_per_pixel:
-            raise ValueError(
-                f"stratified points need samples_per_pixel = m², got {samples_per_pixel}."
-            )
-    return _render_jit(
-        scene, key, samples_per_pixel, strategy, heuristic, light_samples, points, chunk_pixels,
-        dimension, dtype, resolve_mesh(mesh),
+    return render_passes(
+        scene, DirectIntegrand(strategy, heuristic, light_samples), samples_per_pixel, key=key,
+        points=points, samples_per_pass=samples_per_pass, chunk_pixels=chunk_pixels,
+        progress=progress, on_pass=on_pass, mesh=mesh, name="render_direct",
     )  # fmt: skip
-
-
-def _render(
-    scene, key, spp, strategy, heuristic, light_samples, points, chunk_pixels, dimension, dtype,
-    mesh,
-):  # fmt: skip
-    camera = scene.camera
-    pixels = pixel_coordinates(camera)
-    indices = jnp.arange(pixels.shape[0], dtype=jnp.uint32)
-    light_blocks = light_samples if strategy in ("light", "mis") else 0
-
-    def group(pixel_key, which: int) -> Array:
-        group_key = jax.random.fold_in(pixel_key, which)
-        rows = points(jax.random.fold_in(group_key, 0), spp, 2, dtype=dtype)
-        return jax.random.permutation(jax.random.fold_in(group_key, 1), rows)
-
-    def pixel_estimate(inputs) -> Estimate:
-        pixel, index = inputs
-        pixel_key = jax.random.fold_in(key, index)
-        film = group(pixel_key, 0)
-        # Threefry rather than `points.independent`: XLA fuses the cheap hash into each of its
-        # many consumers (intersection, sampling, MIS), and with XLA's MLIR fusion emitters
-        # (now off, jaxmc/_xla.py) the BRDF-sampling program compiled in 23 s instead of 3 s;
-        # threefry also ran 35 % faster here.
-        rest = jax.random.uniform(
-            jax.random.fold_in(pixel_key, 1 << 20), (spp, dimension), dtype=dtype
-        )
-        if light_blocks:
-            surface = jnp.stack([group(pixel_key, 1 + j) for j in range(light_blocks)], axis=1)
-            light = rest[:, : LIGHT_DIMENSION * light_blocks].reshape(spp, light_blocks, 3)
-            light = light.at[:, :, 1:].set(surface)
-            rest = rest.at[:, : LIGHT_DIMENSION * light_blocks].set(
-                light.reshape(spp, LIGHT_DIMENSION * light_blocks)
-            )
-
-        def radiance(film_u, direct_u):
-            origin, direction = camera_ray(camera, pixel, film_u)
-            hit = closest_hit(scene, origin, direction)
-            seen = emitted_radiance(scene, hit, direction).astype(dtype)
-            material = scene.material_of[jnp.maximum(hit.primitive, 0)]
-            # A miss has no surface: shade a harmless stand-in so no NaN enters even the
-            # discarded branch (gradients through `where` would see it).
-            position = jnp.where(hit.valid, hit.position, jnp.zeros_like(hit.position))
-            normal = jnp.where(hit.valid, hit.normal, -direction)
-            reflected = direct_illumination(
-                scene, position, normal, -direction, material, direct_u,
-                strategy=strategy, heuristic=heuristic, light_samples=light_samples,
-            )  # fmt: skip
-            return seen + jnp.where(hit.valid, reflected, 0.0)
-
-        return from_contributions(jax.vmap(radiance)(film, rest))
-
-    estimates = map_pixels(pixel_estimate, (pixels, indices), mesh, chunk_pixels)
-    shape = (camera.height, camera.width)
-    # Per-pixel counts get a trailing unit axis so `standard_error` broadcasts over RGB.
-    return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
-
-
-_render_jit = jax.jit(_render, static_argnums=tuple(range(2, 11)))

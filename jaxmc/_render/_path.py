@@ -29,7 +29,7 @@ All are unbiased for the depth-limited integral (the survival probability is pos
 the throughput is, and the weight divides by it).
 """
 
-import time
+import dataclasses
 from collections.abc import Callable
 
 import jax
@@ -38,13 +38,14 @@ from jaxtyping import Array, ArrayLike, Float
 
 from .. import warp
 from .._distributions._base import safe_divide
-from .._sharding import map_pixels, resolve_mesh
 from ..estimators import Estimate
 from ._distribution import (
     check_distribution_options,
     distribution_dimension,
     trace_distribution,
 )
+from ._film import padded_stratified as padded_stratified  # re-exported (jaxmc.render)
+from ._film import render_passes
 from ._geometry import offset_origin
 from ._nee import LIGHT_DIMENSION, emission_weight, light_sample, vertex
 from ._scene import Scene, apply_material, closest_hit, emitted_radiance, material_sample
@@ -57,10 +58,6 @@ RUSSIAN_ROULETTE = ("mitsuba", "pbrt", "albedo", "none")
 DEFAULT_RR_DEPTH = {"mitsuba": 5, "pbrt": 2, "albedo": 1, "none": 1}
 DEFAULT_RR = {"path": "mitsuba", "implicit": "albedo", "distribution": "none"}
 _MITSUBA_MAX_SURVIVAL = 0.95
-_SAMPLE_BLOCK = 4
-"""Samples per pixel per step of a pass's loop over its run-time sample count."""
-_SHARED_PASS = 64
-"""Passes of up to this many samples per pixel share one compiled program."""
 
 
 def _has_lights(scene: Scene) -> bool:
@@ -251,62 +248,34 @@ def path_integrand(
     return integrand
 
 
-def padded_stratified(key, num_points: int, dimension: int, *, dtype=None) -> Array:
-    """PBRT's padded stratified design: jittered m × m strata per pair of coordinates.
-
-    Coordinates (0, 1), (2, 3), ... are each a `jaxmc.points.stratified` 2-D design (one point
-    per cell of an m × m grid, `num_points = m²`), an odd last coordinate a 1-D stratified
-    design, and each group's rows are permuted independently so that strata of different
-    groups pair at random. Every row is uniform on [0,1)^dimension (Lebesgue measure).
-    Returns `(num_points, dimension)`.
-    """
-    from .. import points as points_module
-
-    root = round(num_points**0.5)
-    if root * root != num_points:
-        raise ValueError(f"stratified points need num_points = m², got {num_points}.")
-    columns = []
-    for group, first in enumerate(range(0, dimension, 2)):
-        width = min(2, dimension - first)
-        group_key = jax.random.fold_in(key, group)
-        rows = points_module.stratified(
-            jax.random.fold_in(group_key, 0), num_points, width, dtype=dtype
-        )
-        columns.append(jax.random.permutation(jax.random.fold_in(group_key, 1), rows))
-    return jnp.concatenate(columns, axis=1)
-
-
 def threefry_uniform(key, num_points: int, dimension: int, *, dtype=None) -> Array:
     """Independent uniforms `(num_points, dimension)` on [0,1)^dimension from
     `jax.random.uniform` (threefry): the distribution integrator's default points."""
     return jax.random.uniform(key, (num_points, dimension), dtype=dtype)
 
 
-def _resolve_points(points: Callable | None, integrator: str) -> tuple[Callable, bool]:
-    """(point function, whether passes continue its sequence with `start`)."""
-    from .. import points as points_module
+@dataclasses.dataclass(frozen=True)
+class PathIntegrand:
+    """`render_path`'s pixel integrand (a `_film.PixelIntegrand`): static options of
+    `path_integrand`."""
 
-    if points is None:
-        if integrator == "distribution":
-            # The tree reads its uniforms in many places outside any loop; XLA fuses the cheap
-            # hash of `points.independent` into each reader, and with XLA's MLIR fusion emitters
-            # a depth-3 tree compiled in 53 s instead of 11 s. jaxmc now turns those emitters
-            # off (jaxmc/_xla.py: 12 s), and threefry (15 s) stays the default as a safeguard.
-            return threefry_uniform, False
-        return points_module.independent, True
-    if points is points_module.stratified or points is padded_stratified:
-        # A full-dimensional grid would need m**dimension points: stratify 2-D groups instead.
-        return padded_stratified, False
-    return points, _accepts_start(points)
+    integrator: str
+    max_depth: int
+    rr: str
+    rr_depth: int
+    branching: int
+    threshold: float
 
+    def dimension(self, scene: Scene) -> int:
+        return path_dimension(
+            scene, max_depth=self.max_depth, integrator=self.integrator, branching=self.branching
+        )
 
-def _accepts_start(points: Callable) -> bool:
-    import inspect
-
-    try:
-        return "start" in inspect.signature(points).parameters
-    except (TypeError, ValueError):
-        return False
+    def build(self, scene: Scene) -> Callable[[Array, Array], Array]:
+        return path_integrand(
+            scene, integrator=self.integrator, max_depth=self.max_depth, rr=self.rr,
+            rr_depth=self.rr_depth, branching=self.branching, threshold=self.threshold,
+        )  # fmt: skip
 
 
 def render_path(
@@ -374,125 +343,19 @@ def render_path(
         `Estimate` with `mean`, `standard_deviation` `(height, width, 3)` and `count`,
         `num_samples`, `num_invalid` `(height, width, 1)`.
     """
-    from ..estimators import combine
-
     if scene.camera is None:
         raise ValueError("render_path needs a scene with a camera.")
     rr, rr_depth = check_path_options(integrator, max_depth, rr, rr_depth)
     if integrator == "distribution":
         check_distribution_options(max_depth, branching, threshold)
-    if not isinstance(samples_per_pixel, int) or samples_per_pixel < 1:
-        raise ValueError(f"samples_per_pixel must be a positive int, got {samples_per_pixel!r}.")
-    if samples_per_pass is None:
-        samples_per_pass = min(samples_per_pixel, 64)
-    if not isinstance(samples_per_pass, int) or samples_per_pass < 1:
-        raise ValueError(f"samples_per_pass must be a positive int, got {samples_per_pass!r}.")
-    if samples_per_pixel % samples_per_pass:
-        raise ValueError(
-            f"samples_per_pixel ({samples_per_pixel}) must be a multiple of samples_per_pass "
-            f"({samples_per_pass})."
-        )
-    if not isinstance(chunk_pixels, int) or chunk_pixels < 1:
-        raise ValueError(f"chunk_pixels must be a positive int, got {chunk_pixels!r}.")
-    points, continues = _resolve_points(points, integrator)
-    passes = samples_per_pixel // samples_per_pass
-    dtype = scene.camera.to_world.dtype
-    # A point set that continues its sequence (`start`) is evaluated in blocks of
-    # `_SAMPLE_BLOCK` samples per pixel under a loop whose trip count is a run-time value, so
-    # one compiled program serves every `samples_per_pass`; other point sets (stratified
-    # designs) need the whole pass at once and compile one program per pass size.
-    # Passes of up to `_SHARED_PASS` samples share one program (more: one per size).
-    block = _SAMPLE_BLOCK if continues else samples_per_pass
-    num_blocks = -(-max(samples_per_pass, _SHARED_PASS) // block) if continues else 1
-    options = (
-        integrator, max_depth, rr, rr_depth, float(threshold), branching, points,
-        block, num_blocks, chunk_pixels, dtype, resolve_mesh(mesh),
+        if points is None:
+            # The tree reads its uniforms in many places outside any loop; XLA fuses the cheap
+            # hash of `points.independent` into each reader, which made a depth-3 tree compile
+            # several times longer than with threefry.
+            points = threefry_uniform
+    integrand = PathIntegrand(integrator, max_depth, rr, rr_depth, branching, float(threshold))
+    return render_passes(
+        scene, integrand, samples_per_pixel, key=key, points=points,
+        samples_per_pass=samples_per_pass, chunk_pixels=chunk_pixels, progress=progress,
+        on_pass=on_pass, mesh=mesh, name=f"render_path ({integrator})",
     )  # fmt: skip
-    count = jnp.asarray(samples_per_pass, jnp.uint32)
-    total = None
-    steps = range(passes)
-    if progress:
-        from tqdm.auto import tqdm
-
-        steps = tqdm(steps, desc=f"{integrator} {samples_per_pixel} spp", unit="pass")
-    for index in steps:
-        if continues:
-            pass_key, start = key, index * samples_per_pass
-        else:
-            pass_key, start = jax.random.fold_in(key, index), 0
-        began = time.perf_counter()
-        estimate = _render_pass(
-            scene, pass_key, jnp.asarray(start, jnp.uint32), count, *options
-        )  # fmt: skip
-        if on_pass is not None:
-            jax.block_until_ready(estimate)
-            on_pass(index, time.perf_counter() - began)
-        total = estimate if total is None else combine(total, estimate)
-    return total
-
-
-def _render_pass_impl(
-    scene, key, start, count, integrator, max_depth, rr, rr_depth, threshold, branching, points,
-    block, num_blocks, chunk_pixels, dtype, mesh,
-):  # fmt: skip
-    """One pass: `count` (run-time) samples per pixel from index `start` of each pixel's stream.
-
-    For a point set with `start`, up to `num_blocks` steps of `block` samples per pixel are
-    evaluated (steps from `count` on are skipped, the last step's surplus rows are masked out)
-    and merged with `combine`, so the program does not depend on `count <= num_blocks * block`;
-    otherwise `count == block` samples are drawn at once.
-    """
-    from ..estimators import Estimate, combine, from_contributions
-
-    camera = scene.camera
-    dimension = path_dimension(
-        scene, max_depth=max_depth, integrator=integrator, branching=branching
-    )
-    integrand = path_integrand(
-        scene, integrator=integrator, max_depth=max_depth, rr=rr, rr_depth=rr_depth,
-        branching=branching, threshold=threshold,
-    )  # fmt: skip
-    # Pixel coordinates from an iota (as `pixel_coordinates`, row-major) rather than a
-    # (num_pixels, 2) constant embedded in the program.
-    indices = jnp.arange(camera.num_pixels, dtype=jnp.uint32)
-    pixels = jnp.stack(
-        [(indices % camera.width).astype(jnp.int32), (indices // camera.width).astype(jnp.int32)],
-        axis=1,
-    )
-    continues = _resolve_points(points, integrator)[1]
-
-    def block_estimate(pixel, pixel_key, first, mask=None):
-        if continues:
-            u = points(pixel_key, block, dimension, start=first, dtype=dtype)
-        else:
-            u = points(pixel_key, block, dimension, dtype=dtype)
-        values = jax.vmap(lambda row: integrand(pixel, row))(u)
-        return from_contributions(values, mask)
-
-    def pixel_estimate(inputs):
-        pixel, index = inputs
-        pixel_key = jax.random.fold_in(key, index)
-        if not continues:
-            return block_estimate(pixel, pixel_key, start)
-        offsets = jnp.arange(block, dtype=jnp.uint32)
-
-        def step(total, done):
-            def run(total):
-                mask = done + offsets < count
-                return combine(total, block_estimate(pixel, pixel_key, start + done, mask))
-
-            # Steps past `count` are skipped (`cond` on an unbatched predicate); a `scan` of
-            # static length rather than a `while_loop`, so that the pass stays differentiable.
-            return jax.lax.cond(done < count, run, lambda total: total, total), None
-
-        zero, channels = jnp.zeros((), dtype), jnp.zeros(3, dtype)
-        empty = Estimate(channels, channels, zero, zero, zero)
-        firsts = jnp.arange(num_blocks, dtype=jnp.uint32) * jnp.uint32(block)
-        return jax.lax.scan(step, empty, firsts)[0]
-
-    estimates = map_pixels(pixel_estimate, (pixels, indices), mesh, chunk_pixels)
-    shape = (camera.height, camera.width)
-    return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
-
-
-_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(4, 16)))
