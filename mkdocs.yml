@@ -76,6 +76,7 @@ nav:
       - "Rendering: emitters and irradiance": render_irradiance.md
       - "Rendering: direct illumination and MIS": render_direct.md
       - "Rendering: path tracing": render_path.md
+      - "Rendering: how the core fits together": render_architecture.md
       - Learning importance distributions: learn.md
       - Scale-out: scale.md
   - API reference:
