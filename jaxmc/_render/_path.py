@@ -248,12 +248,6 @@ def path_integrand(
     return integrand
 
 
-def threefry_uniform(key, num_points: int, dimension: int, *, dtype=None) -> Array:
-    """Independent uniforms `(num_points, dimension)` on [0,1)^dimension from
-    `jax.random.uniform` (threefry): the distribution integrator's default points."""
-    return jax.random.uniform(key, (num_points, dimension), dtype=dtype)
-
-
 @dataclasses.dataclass(frozen=True)
 class PathIntegrand:
     """`render_path`'s pixel integrand (a `_film.PixelIntegrand`): static options of
@@ -291,7 +285,7 @@ def render_path(
     threshold: float = 0.0,
     points: Callable | None = None,
     samples_per_pass: int | None = None,
-    chunk_pixels: int = 1024,
+    chunk_pixels: int = 4096,
     progress: bool = False,
     on_pass: Callable[[int, float], None] | None = None,
     mesh=None,
@@ -307,8 +301,8 @@ def render_path(
     The image is rendered in passes of `samples_per_pass` samples per pixel, merged with
     `jaxmc.combine`; a point set with a `start` argument (`independent`, `sobol`, `halton`)
     continues its per-pixel sequence from pass to pass, others get a fresh key per pass.
-    Pixels are evaluated `chunk_pixels` at a time (`lax.map`), so about
-    `chunk_pixels * samples_per_pass` paths are alive at once.
+    Pixels are evaluated `chunk_pixels` at a time (`lax.map`), so about `chunk_pixels * 4`
+    paths (`chunk_pixels * samples_per_pass` for stratified designs) are alive at once.
 
     The reported standard error is that of iid samples (the spread of the contributions over
     the square root of their count); for stratified or QMC points it over-states the error.
@@ -326,10 +320,12 @@ def render_path(
         threshold: the distribution integrator's termination threshold (see
             `trace_distribution`).
         points: point-set function `(key, num_points, dimension, ...)`; default
-            `jaxmc.points.independent` (`threefry_uniform` for `"distribution"`, whose program
-            compiles 5x faster with it).
+            `jaxmc.points.independent` (for every integrator: the distribution integrator's
+            former threefry default compiled no faster with XLA's current emitters, 16.0 s
+            both for a depth-3 tree).
         samples_per_pass: samples per pixel per compiled pass (default: all, at most 64).
-        chunk_pixels: pixels per `lax.map` step.
+        chunk_pixels: pixels per `lax.map` step (default 4096: 16384 paths per step, 1.2x the
+            paths/s of 1024 on the Cornell box at 256², measured interleaved in one process).
         progress: show a tqdm bar over passes.
         on_pass: called as `on_pass(index, seconds)` after each pass, with its wall time
             (`block_until_ready`; the first includes compilation).
@@ -348,11 +344,6 @@ def render_path(
     rr, rr_depth = check_path_options(integrator, max_depth, rr, rr_depth)
     if integrator == "distribution":
         check_distribution_options(max_depth, branching, threshold)
-        if points is None:
-            # The tree reads its uniforms in many places outside any loop; XLA fuses the cheap
-            # hash of `points.independent` into each reader, which made a depth-3 tree compile
-            # several times longer than with threefry.
-            points = threefry_uniform
     integrand = PathIntegrand(integrator, max_depth, rr, rr_depth, branching, float(threshold))
     return render_passes(
         scene, integrand, samples_per_pixel, key=key, points=points,
