@@ -30,7 +30,7 @@ from .._warp._planar import (
     square_to_uniform_disk_concentric,
 )
 from .._warp._spherical import square_to_uniform_cone, square_to_uniform_sphere
-from ._geometry import planar_intersect
+from ._geometry import parallelogram_intersect, planar_intersect
 
 SELECTIONS = ("power", "uniform")
 SPHERE_SAMPLINGS = ("cone", "area")
@@ -120,8 +120,7 @@ class RectangleLights(eqx.Module):
     def intersect(self, origin: Array, direction: Array) -> Float[Array, " num"]:
         """Ray parameter of the hit with each light (either side), inf on a miss; (num,)."""
         # The scene geometry's ray-parallelogram test (one implementation of each query).
-        return planar_intersect(self.origin, self.edge1, self.edge2, origin, direction,
-                                triangle=False)[0]  # fmt: skip
+        return parallelogram_intersect(self.origin, self.edge1, self.edge2, origin, direction)[0]
 
 
 class TriangleLights(eqx.Module):
