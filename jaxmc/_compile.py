@@ -15,6 +15,7 @@ trace of the program, no lowering and no cache read.
 from __future__ import annotations
 
 import collections
+import contextvars
 import functools
 import os
 import pathlib
@@ -35,6 +36,7 @@ class Hoisted(NamedTuple):
     constants: list
     output: Any
     key: Any
+    forward_key: Any
 
 
 def hoist_constants(function: Callable, example: Any) -> Hoisted:
@@ -77,15 +79,18 @@ def hoist_constants(function: Callable, example: Any) -> Hoisted:
         return evaluate_jaxpr(*constants, x)[0]
 
     output = jax.ShapeDtypeStruct(out.shape, out.dtype)
-    key = None if closed.effects else structural_key(opened)
-    return Hoisted(evaluate, values, output, key)
+    if closed.effects:
+        key = forward_key = None
+    else:
+        key, forward_key = structural_key(opened), structural_key(opened, rules=False)
+    return Hoisted(evaluate, values, output, key, forward_key)
 
 
 class _Unkeyable(Exception):
     pass
 
 
-def structural_key(jaxpr) -> tuple | None:
+def structural_key(jaxpr, *, rules: bool = True) -> tuple | None:
     """A hashable value that determines what `jaxpr` computes (given its inputs), or None.
 
     Built from the equations themselves (primitive, every parameter, variables numbered in
@@ -95,11 +100,23 @@ def structural_key(jaxpr) -> tuple | None:
     held by the key, so a new closure is a new key and an id is never reused while the key
     lives. None when a parameter cannot be keyed safely (a large nested constant, a tracer,
     an unhashable object without a value); callers then simply do not reuse anything.
+
+    With `rules=False` the differentiation rules of `custom_jvp` / `custom_vjp` calls are left
+    out (their primal computation stays in): a key for programs that are only evaluated, never
+    differentiated. JAX builds those rules as fresh closures at every trace, so a strict key
+    never matches for an integrand that uses, e.g., `jax.nn.relu` or `logsumexp`.
     """
+    token = _RULES.set(rules)
     try:
         return _key_jaxpr(jaxpr)
     except _Unkeyable:
         return None
+    finally:
+        _RULES.reset(token)
+
+
+_RULES = contextvars.ContextVar("jaxmc_key_rules", default=True)
+_RULE_PRIMITIVES = ("custom_jvp_call", "custom_vjp_call", "custom_vjp_call_jaxpr")
 
 
 def structural_value_key(value) -> Any:
@@ -151,6 +168,15 @@ def _key_value(value) -> Any:
     return (type(value), value)
 
 
+def _key_param(eqn, name: str, value) -> Any:
+    if not _RULES.get() and eqn.primitive.name in _RULE_PRIMITIVES:
+        if not isinstance(value, (jax_core.ClosedJaxpr, jax_core.Jaxpr)) and (
+            callable(value) or hasattr(value, "call_wrapped")
+        ):
+            return ("rule",)
+    return _key_value(value)
+
+
 def _key_jaxpr(jaxpr) -> tuple:
     numbers: dict = {}
 
@@ -167,7 +193,9 @@ def _key_jaxpr(jaxpr) -> tuple:
             eqn.primitive.name,
             tuple(var(v) for v in eqn.invars),
             tuple(var(v) for v in eqn.outvars),
-            tuple(sorted((name, _key_value(value)) for name, value in eqn.params.items())),
+            tuple(
+                sorted((name, _key_param(eqn, name, value)) for name, value in eqn.params.items())
+            ),
         )
         for eqn in jaxpr.eqns
     )

@@ -238,9 +238,12 @@ def integrate(
     # The integrand is traced once, here; the program below evaluates its jaxpr with the
     # constants it captured (and its floating-point literals) as arguments, so that a loop that
     # builds a new closure per parameter value lowers to the same program every time.
-    function, constants, output, structure = hoist_constants(
+    function, constants, output, structure, forward_structure = hoist_constants(
         contribution, jax.ShapeDtypeStruct((contribution.dimension,), _default_float())
     )
+    if not _any_tracer((key, constants)):
+        # Nothing of this call can be differentiated, so `custom_jvp` rules do not matter.
+        structure = forward_structure
     if not jnp.issubdtype(output.dtype, jnp.floating):
         raise ValueError(f"the integrand must return floating-point values, got {output.dtype}")
     if chunk_size is None:
@@ -282,6 +285,10 @@ def integrate(
 
 # Jitted `integrate` programs by structure: see `jaxmc._compile.ProgramCache`.
 _PROGRAMS = ProgramCache()
+
+
+def _any_tracer(tree) -> bool:
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(tree))
 
 
 def _program_key(plan, point_set, structure, mesh):

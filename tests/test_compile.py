@@ -22,7 +22,7 @@ def test_hoisted_function_equals_the_original_and_differentiates():
         return jnp.exp(-a * x[0]) * jnp.sum(table * x) + jnp.clip(x[1], 0.0, a)
 
     x = jnp.asarray([0.3, 0.9, 0.2])
-    evaluate, constants, output, _ = hoist_constants(f, x)
+    evaluate, constants, output, _, _ = hoist_constants(f, x)
     assert output.shape == () and output.dtype == x.dtype
     # The array, -a and both clip bounds are arguments now; integer literals stay.
     assert len(constants) >= 4
@@ -156,7 +156,49 @@ def test_structural_key_tells_programs_apart():
     assert key_of(lambda x: jnp.sin(x[0])) != key_of(lambda x: jnp.cos(x[0]))
     assert key_of(lambda x: x[0] ** 2) != key_of(lambda x: x[0] ** 3)
     assert key_of(lambda x: x[0] + 1.0) != key_of(lambda x: x[0] + 2.0)  # literals (unhoisted)
-    # Two custom_jvp functions with the same primal but different rules never share a key.
+    # Two custom_jvp functions with the same primal but different rules never share a key;
+    # the forward-only key ignores the rules (and so matches for jax.nn.relu across traces).
     assert key_of(with_rule(1.0)) != key_of(with_rule(2.0))
+
+    def forward_key_of(f):
+        return structural_key(jax.make_jaxpr(f)(jnp.ones(2)).jaxpr, rules=False)
+
+    assert forward_key_of(with_rule(1.0)) == forward_key_of(with_rule(2.0))
+    relu = lambda x: jax.nn.relu(x[0] - 0.5)  # noqa: E731
+    assert forward_key_of(relu) == forward_key_of(lambda x: jax.nn.relu(x[0] - 0.5))
     # A callback (an effect) is never keyed by hoist_constants.
     assert hoist_constants(lambda x: jax.debug.print("{}", x) or x[0], jnp.ones(2)).key is None
+
+
+def test_eager_sweep_with_library_custom_jvp_shares_a_program_and_grad_uses_each_rule(key):
+    """`jax.nn.relu` carries a custom_jvp rule rebuilt at every trace: an eager sweep still
+    shares one program (rules cannot matter without differentiation), while under `grad` each
+    integrand's own rule is used."""
+    from jaxmc._integrate import _PROGRAMS
+
+    _PROGRAMS.clear()
+    for a in (0.2, 0.4):
+        f = lambda u: jax.nn.relu(u[0] - a)  # noqa: E731
+        mean = float(jaxmc.integrate(f, 2**12, key=key, dimension=1).mean)
+        assert abs(mean - (1 - a) ** 2 / 2) < 0.02
+    assert len(_PROGRAMS) == 1
+
+    def with_rule(scale):
+        @jax.custom_jvp
+        def g(x):
+            return x * x
+
+        g.defjvp(lambda p, t: (g(p[0]), scale * p[0] * t[0]))
+        return g
+
+    gradients = []
+    for scale in (2.0, 5.0):  # 2.0 is the true derivative's factor, 5.0 a deliberate other rule
+        g = with_rule(scale)
+        mean = lambda b, g=g: (
+            jaxmc.integrate(  # noqa: E731
+                lambda u: g(b * u[0]), 2**12, key=key, dimension=1
+            ).mean
+        )
+        gradients.append(float(jax.grad(mean)(1.0)))
+    # d/db E[g(b u)] = scale * b * E[u^2] = scale / 3 at b = 1, up to Monte Carlo error.
+    assert abs(gradients[0] - 2.0 / 3) < 0.05 and abs(gradients[1] - 5.0 / 3) < 0.1, gradients

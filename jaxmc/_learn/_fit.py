@@ -246,7 +246,13 @@ def fit(
     example = jax.ShapeDtypeStruct((Defensive(family, prior, defensive).dimension,), dtype)
     sample_shape = jax.eval_shape(family.sample, example)
     hoisted = hoist_constants(integrand, sample_shape)
-    evaluate = _INTEGRANDS.get(hoisted.key, lambda: hoisted.evaluate)
+    concrete = not any(
+        isinstance(leaf, jax.core.Tracer)
+        for leaf in jax.tree.leaves((params0, key, hoisted.constants))
+    )
+    # An eager fit is never differentiated: `custom_jvp` rules may be left out of the key.
+    structure = hoisted.forward_key if concrete else hoisted.key
+    evaluate = _INTEGRANDS.get(structure, lambda: hoisted.evaluate)
     settings = dict(
         integrand=evaluate,
         constants=hoisted.constants,

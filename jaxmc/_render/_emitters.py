@@ -30,7 +30,7 @@ from .._warp._planar import (
     square_to_uniform_disk_concentric,
 )
 from .._warp._spherical import square_to_uniform_cone, square_to_uniform_sphere
-from ._geometry import parallelogram_intersect, planar_intersect
+from ._geometry import parallelogram_intersect, planar_intersect, sphere_intersect
 
 SELECTIONS = ("power", "uniform")
 SPHERE_SAMPLINGS = ("cone", "area")
@@ -271,20 +271,7 @@ class SphereLights(eqx.Module):
 
     def intersect(self, origin: Array, direction: Array) -> Float[Array, " num"]:
         """Ray parameter of the first hit with each sphere (from outside or inside); (num,)."""
-
-        def one(center, radius):
-            offset = origin - center
-            b = jnp.dot(offset, direction)
-            # r^2 - |perpendicular offset|^2 keeps the discriminant accurate for far, small
-            # spheres, where b^2 - (|offset|^2 - r^2) cancels (PBRT-v4).
-            perpendicular = offset - b * direction
-            discriminant = radius * radius - jnp.dot(perpendicular, perpendicular)
-            root = safe_sqrt(discriminant)
-            near, far = -b - root, -b + root
-            t = jnp.where(near > 0.0, near, far)
-            return jnp.where((discriminant >= 0.0) & (t > 0.0), t, jnp.inf)
-
-        return jax.vmap(one, in_axes=(0, 0))(self.center, self.radius)
+        return sphere_intersect(self.center, self.radius, origin, direction)
 
 
 _GROUPS = ("rectangles", "triangles", "disks", "spheres")

@@ -190,23 +190,7 @@ class Spheres(eqx.Module):
             `(t, coordinates)`: the nearest `t > 0` per sphere, shape `(num,)` (inf where missed),
             and placeholder coordinates `(num, 2)` (zeros; the hit point is recomputed).
         """
-        offset = origin[None, :] - self.center  # (num, 3)
-        a = jnp.dot(direction, direction)
-        safe_a = jnp.where(a > 0.0, a, 1.0)
-        b = -(offset @ direction)  # (num,), equals -dot(f, d)
-        closest = offset + (b / safe_a)[:, None] * direction[None, :]
-        discriminant = a * (self.radius**2 - jnp.sum(closest**2, axis=-1))
-        c = jnp.sum(offset**2, axis=-1) - self.radius**2
-        real = (discriminant >= 0.0) & (a > 0.0)
-        root = jnp.sqrt(jnp.where(real, discriminant, 0.0))
-        q = b + jnp.where(b >= 0.0, root, -root)
-        safe_q = jnp.where(q != 0.0, q, 1.0)
-        t_first = jnp.where(q != 0.0, c / safe_q, 0.0)
-        t_second = q / safe_a
-        near = jnp.minimum(t_first, t_second)
-        far = jnp.maximum(t_first, t_second)
-        t = jnp.where(near > 0.0, near, far)
-        t = jnp.where(real & (t > 0.0), t, jnp.inf)
+        t = sphere_intersect(self.center, self.radius, origin, direction)
         return t, jnp.zeros((self.num_primitives, 2), t.dtype)
 
     def surface_from_ray(self, index, origin, direction, t):
@@ -217,6 +201,34 @@ class Spheres(eqx.Module):
         safe_norm = jnp.where(norm > 0.0, norm, 1.0)
         normal = jnp.where(norm > 0.0, local / safe_norm, jnp.array([0.0, 0.0, 1.0], local.dtype))
         return center + radius * normal, normal
+
+
+def sphere_intersect(center, radius, origin, direction):
+    """Ray parameter `(num,)` of the first hit with each sphere (`center` `(num, 3)`, `radius`
+    `(num,)`) for the ray `origin + t direction` (`(3,)` each, any length of `direction`); from
+    inside, the exit point. inf where missed.
+
+    The cancellation-free discriminant `r^2 - |f - (f.d) d|^2` (Haines et al., Ray Tracing Gems
+    ch. 7) and the stable quadratic roots `c/q`, `q/a`.
+    """
+    offset = origin[None, :] - center  # (num, 3)
+    a = jnp.dot(direction, direction)
+    safe_a = jnp.where(a > 0.0, a, 1.0)
+    b = -(offset @ direction)  # (num,), equals -dot(f, d)
+    closest = offset + (b / safe_a)[:, None] * direction[None, :]
+    discriminant = a * (radius**2 - jnp.sum(closest**2, axis=-1))
+    c = jnp.sum(offset**2, axis=-1) - radius**2
+    real = (discriminant >= 0.0) & (a > 0.0)
+    root = jnp.sqrt(jnp.where(real, discriminant, 0.0))
+    q = b + jnp.where(b >= 0.0, root, -root)
+    safe_q = jnp.where(q != 0.0, q, 1.0)
+    t_first = jnp.where(q != 0.0, c / safe_q, 0.0)
+    t_second = q / safe_a
+    near = jnp.minimum(t_first, t_second)
+    far = jnp.maximum(t_first, t_second)
+    t = jnp.where(near > 0.0, near, far)
+    t = jnp.where(real & (t > 0.0), t, jnp.inf)
+    return t
 
 
 def _normalize(v: Array) -> Array:
