@@ -119,18 +119,19 @@ def test_structurally_equal_integrands_share_one_program(key):
     from jaxmc._integrate import _PROGRAMS
 
     _PROGRAMS.clear()
+
+    def within_five_sigma(f, truth):
+        estimate = jaxmc.integrate(f, 2**12, key=key, dimension=1)
+        return abs(float(estimate.mean) - truth) < 5 * float(estimate.standard_error)
+
     for a in (0.5, 1.5, 2.5):
-        f = lambda u: jnp.exp(-a * u[0])  # noqa: E731
-        mean = float(jaxmc.integrate(f, 2**12, key=key, dimension=1).mean)
-        assert abs(mean - (1 - np.exp(-a)) / a) < 0.02
+        assert within_five_sigma(lambda u: jnp.exp(-a * u[0]), (1 - np.exp(-a)) / a), a
     assert len(_PROGRAMS) == 1
-    sine = float(jaxmc.integrate(lambda u: jnp.sin(u[0]), 2**12, key=key, dimension=1).mean)
-    cosine = float(jaxmc.integrate(lambda u: jnp.cos(u[0]), 2**12, key=key, dimension=1).mean)
-    assert abs(sine - (1 - np.cos(1))) < 0.02 and abs(cosine - np.sin(1)) < 0.02
+    assert within_five_sigma(lambda u: jnp.sin(u[0]), 1 - np.cos(1))
+    assert within_five_sigma(lambda u: jnp.cos(u[0]), np.sin(1))
     assert len(_PROGRAMS) == 3
     for power in (1, 2, 3):  # integer literals are part of the structure
-        mean = float(jaxmc.integrate(lambda u: u[0] ** power, 2**12, key=key, dimension=1).mean)
-        assert abs(mean - 1 / (power + 1)) < 0.02, power
+        assert within_five_sigma(lambda u: u[0] ** power, 1 / (power + 1)), power
     table = np.zeros(8, np.float32)
     for level in (1.0, 2.0):  # a captured array: an argument, read anew every call
         table[:] = level
@@ -179,8 +180,9 @@ def test_eager_sweep_with_library_custom_jvp_shares_a_program_and_grad_uses_each
     _PROGRAMS.clear()
     for a in (0.2, 0.4):
         f = lambda u: jax.nn.relu(u[0] - a)  # noqa: E731
-        mean = float(jaxmc.integrate(f, 2**12, key=key, dimension=1).mean)
-        assert abs(mean - (1 - a) ** 2 / 2) < 0.02
+        estimate = jaxmc.integrate(f, 2**12, key=key, dimension=1)
+        error = abs(float(estimate.mean) - (1 - a) ** 2 / 2)
+        assert error < 5 * float(estimate.standard_error), a
     assert len(_PROGRAMS) == 1
 
     def with_rule(scale):
@@ -191,14 +193,15 @@ def test_eager_sweep_with_library_custom_jvp_shares_a_program_and_grad_uses_each
         g.defjvp(lambda p, t: (g(p[0]), scale * p[0] * t[0]))
         return g
 
-    gradients = []
     for scale in (2.0, 5.0):  # 2.0 is the true derivative's factor, 5.0 a deliberate other rule
         g = with_rule(scale)
-        mean = lambda b, g=g: (
-            jaxmc.integrate(  # noqa: E731
-                lambda u: g(b * u[0]), 2**12, key=key, dimension=1
-            ).mean
-        )
-        gradients.append(float(jax.grad(mean)(1.0)))
-    # d/db E[g(b u)] = scale * b * E[u^2] = scale / 3 at b = 1, up to Monte Carlo error.
-    assert abs(gradients[0] - 2.0 / 3) < 0.05 and abs(gradients[1] - 5.0 / 3) < 0.1, gradients
+
+        def mean(b, g=g):
+            return jaxmc.integrate(lambda u: g(b * u[0]), 2**12, key=key, dimension=1).mean
+
+        gradient = float(jax.grad(mean)(1.0))
+        # With this rule, d/db of the estimate at b = 1 is the mean of scale * u^2 over the same
+        # samples, whose expectation is scale / 3.
+        rule = jaxmc.integrate(lambda u, s=scale: s * u[0] ** 2, 2**12, key=key, dimension=1)
+        np.testing.assert_allclose(gradient, float(rule.mean), rtol=1e-5)
+        assert abs(float(rule.mean) - scale / 3) < 5 * float(rule.standard_error), scale
