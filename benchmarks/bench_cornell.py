@@ -27,6 +27,7 @@ The reference is Mitsuba's 8192-spp image (`--reference`, default the team's sha
 Writes `benchmarks/results/cornell.json` (`--json`).
 
     python benchmarks/bench_cornell.py [--size 256] [--spp 64] [--variants llvm_ad_rgb]
+    python benchmarks/bench_cornell.py --ablate   # path regeneration on/off, interleaved
 """
 
 import argparse
@@ -128,6 +129,39 @@ def bench_jaxmc(size: int, spp: int, sampler: str, per_pass: int, max_depth: int
     }
 
 
+def ablate_regeneration(size: int, per_pass: int, max_depth: int, rounds: int = 3) -> dict:
+    """jaxmc's path tracer with and without path regeneration (`_film.REGENERATION`), both
+    compiled first, then timed interleaved in this process (machine drift cancels); returns
+    the best paths/s of each and their ratio. The images agree up to rounding (tested)."""
+    from jaxmc._render import _film
+
+    scene = render.cornell_box(width=size, height=size)
+    compiled = {}
+    for regeneration in (True, False):
+        _film.REGENERATION = regeneration
+
+        def render_pass(key):
+            return render.render_path(
+                scene, per_pass, key=key, max_depth=max_depth, rr="mitsuba", rr_depth=5,
+                samples_per_pass=per_pass,
+            ).mean  # fmt: skip
+
+        compiled[regeneration] = jax.jit(render_pass).lower(jax.random.key(0)).compile()
+    _film.REGENERATION = True
+    best = {regeneration: float("inf") for regeneration in compiled}
+    for index in range(rounds):
+        for regeneration, function in compiled.items():
+            start = time.perf_counter()
+            jax.block_until_ready(function(jax.random.key(index + 1)))
+            best[regeneration] = min(best[regeneration], time.perf_counter() - start)
+    rates = {key: size * size * per_pass / seconds for key, seconds in best.items()}
+    return {
+        "regeneration_paths_per_second": rates[True],
+        "per_pixel_paths_per_second": rates[False],
+        "ratio": rates[True] / rates[False],
+    }
+
+
 def bench_mitsuba(
     variant: str,
     sampler: str,
@@ -226,7 +260,22 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed Mitsuba renders (seeds)")
     parser.add_argument("--reference", type=pathlib.Path, default=DEFAULT_REFERENCE)
     parser.add_argument("--json", type=pathlib.Path, default=DEFAULT_JSON, help="write the numbers")
+    parser.add_argument(
+        "--ablate", action="store_true",
+        help="only time jaxmc with and without path regeneration, interleaved (no Mitsuba)",
+    )  # fmt: skip
     arguments = parser.parse_args()
+    if arguments.ablate:
+        result = ablate_regeneration(
+            arguments.size, arguments.samples_per_pass, arguments.max_depth
+        )
+        print(
+            f"jaxmc independent, {arguments.size}², {arguments.samples_per_pass} spp per pass: "
+            f"path regeneration {result['regeneration_paths_per_second'] / 1e6:.3f} M paths/s, "
+            f"per pixel {result['per_pixel_paths_per_second'] / 1e6:.3f} M paths/s, "
+            f"x{result['ratio']:.2f}"
+        )
+        return
     reference = load_reference(arguments.reference, arguments.size)
     # Before mitsuba is first imported: Dr.Jit reads DRJIT_LIBLLVM_PATH when it loads.
     variants, llvm = resolve_variants(arguments.variants)

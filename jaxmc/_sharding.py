@@ -109,35 +109,45 @@ def _pad_rows(tree: Any, rows: int, padded: int) -> Any:
     )
 
 
-def _even_map(function: Callable, inputs: Any, batch_size: int) -> Any:
+def _even_map(function: Callable, inputs: Any, batch_size: int, batched: bool = False) -> Any:
     """`lax.map` in equal batches of at most `batch_size` rows.
 
     `lax.map` with a remainder compiles the body twice (the scanned batches and the remainder);
     for a renderer's per-pixel program that doubled compile time. Here the rows are padded to
     `batches * ceil(rows / batches)` (fewer than `batches` extra rows, dropped afterwards).
+    With `batched`, `function` maps a whole batch of rows to a batch of results itself.
     """
     rows = jax.tree.leaves(inputs)[0].shape[0]
     batches = -(-rows // batch_size)
     size = -(-rows // batches)
-    out = jax.lax.map(function, _pad_rows(inputs, rows, batches * size), batch_size=size)
+    padded = _pad_rows(inputs, rows, batches * size)
+    if batched:
+        split = jax.tree.map(lambda leaf: leaf.reshape((batches, size) + leaf.shape[1:]), padded)
+        out = jax.lax.map(function, split)
+        out = jax.tree.map(lambda leaf: leaf.reshape((batches * size,) + leaf.shape[2:]), out)
+    else:
+        out = jax.lax.map(function, padded, batch_size=size)
     return jax.tree.map(lambda leaf: leaf[:rows], out)
 
 
-def map_pixels(function: Callable, inputs: Any, mesh: Mesh | None, batch_size: int) -> Any:
+def map_pixels(
+    function: Callable, inputs: Any, mesh: Mesh | None, batch_size: int, *, batched: bool = False
+) -> Any:
     """`lax.map(function, inputs, batch_size=...)`, with the leading axis split across `mesh`.
 
     Each device maps its contiguous block of rows (the rows are padded to a multiple of the
     device count by repeating the last one, and the padding dropped); the results are gathered,
     so the output is replicated on every device. A row's arithmetic does not depend on the
-    split; its last bits may, since XLA compiles each block shape on its own.
+    split; its last bits may, since XLA compiles each block shape on its own. With `batched`,
+    `function` takes a batch of at most `batch_size` rows and returns a batch of results.
     """
     if mesh is None:
-        return _even_map(function, inputs, batch_size)
+        return _even_map(function, inputs, batch_size, batched)
     rows = jax.tree.leaves(inputs)[0].shape[0]
     per_device = -(-rows // mesh.size)
 
     def body(block):
-        out = _even_map(function, block, batch_size)
+        out = _even_map(function, block, batch_size, batched)
         return jax.tree.map(lambda leaf: jax.lax.all_gather(leaf, axes(mesh), tiled=True), out)
 
     out = jax.shard_map(

@@ -169,6 +169,51 @@ def test_passes_continue_the_point_sequence(key):
     np.testing.assert_array_equal(two.count, one.count)
 
 
+@pytest.mark.parametrize(
+    "integrator, rr, point_set, spp, per_pass, max_depth, pose",
+    [
+        ("path", "mitsuba", None, 8, 4, 8, ((0.3, 0.2, 3.6), (0.0, 0.6, 0.0), (0.0, 1.0, 0.0))),
+        ("path", "pbrt", points.sobol, 12, 12, 5, ((-0.4, 0.1, 3.2), (0.1, 0.3, 0.0), (0, 1, 0))),
+        ("implicit", "albedo", points.stratified, 36, 36, 6, ((0.3, 0.2, 3.6), (0, 0.85, 0), None)),
+        ("path", "none", None, 2, 2, 1, None),  # Mitsuba's camera at 16²: it sees the light
+    ],
+)
+def test_wavefront_loop_equals_the_per_pixel_loop(
+    integrator, rr, point_set, spp, per_pass, max_depth, pose, key, monkeypatch
+):
+    # Path regeneration reorders the work, not the samples: every pixel must get the values
+    # of the per-pixel loop (same uniforms, same steps). An odd image with chunks of 5 pixels
+    # gives padded segments, several segments per queue and lanes crossing segment ends; a
+    # pass count below the slot's capacity (4 of 64) and max_depth 1 (steps read no
+    # uniforms) are covered. Can fail: a sample read from the wrong row, a value written to
+    # the wrong pixel, a lane lost at a segment end.
+    from jaxmc._render import _film
+
+    if pose is None:
+        scene = render.cornell_box(width=16, height=16)
+    else:
+        origin, target, up = pose
+        up = (0.0, 1.0, 0.0) if up is None else up
+        scene = render.cornell_box(width=7, height=3, look_at=(origin, target, up), fov=40.0)
+    options = dict(
+        key=key, integrator=integrator, rr=rr, max_depth=max_depth, points=point_set,
+        samples_per_pass=per_pass, chunk_pixels=5,
+    )  # fmt: skip
+    images = {}
+    for regeneration in (True, False):
+        monkeypatch.setattr(_film, "REGENERATION", regeneration)
+        images[regeneration] = render.render_path(scene, spp, **options)
+    wavefront, per_pixel = images[True], images[False]
+    assert float(jnp.max(wavefront.mean)) > 0.0
+    np.testing.assert_allclose(wavefront.mean, per_pixel.mean, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        wavefront.standard_deviation, per_pixel.standard_deviation, rtol=1e-4, atol=1e-6
+    )
+    np.testing.assert_array_equal(wavefront.count, per_pixel.count)
+    np.testing.assert_array_equal(wavefront.num_invalid, per_pixel.num_invalid)
+    np.testing.assert_array_equal(wavefront.count, spp)
+
+
 def test_gradients_match_central_differences(key):
     # d(image mean)/d(scale) for the white albedo and the light's radiance, with common random
     # numbers: the same uniforms for every evaluation, so the difference quotient has no noise

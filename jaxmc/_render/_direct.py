@@ -167,9 +167,7 @@ class DirectIntegrand:
     light_samples: int
 
     def dimension(self, scene: Scene) -> int:
-        return 2 + direct_dimension(
-            scene, strategy=self.strategy, light_samples=self.light_samples
-        )
+        return 2 + direct_dimension(scene, strategy=self.strategy, light_samples=self.light_samples)
 
     def build(self, scene: Scene) -> Callable[[Array, Array], Array]:
         camera = scene.camera

@@ -10,6 +10,7 @@ bounded, over a device `mesh`, with progress and `on_pass`. `render_direct` and 
 are such integrands handed to this loop.
 """
 
+import functools
 import inspect
 import time
 from collections.abc import Callable
@@ -19,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from .._sharding import map_pixels, resolve_mesh
+from .._sharding import _even_map, _pad_rows, map_pixels, resolve_mesh
 from ..estimators import Estimate
 from ._scene import Scene
 
@@ -27,15 +28,44 @@ SAMPLE_BLOCK = 4
 """Samples per pixel per step of a pass's loop over its run-time sample count."""
 SHARED_PASS = 64
 """Passes of up to this many samples per pixel share one compiled program."""
+REGENERATION = True
+"""Whether integrands with a `Wavefront` run with path regeneration (False: per pixel, as the
+others; for ablations: the two give the same image up to rounding)."""
 
 
 @runtime_checkable
 class PixelIntegrand(Protocol):
-    """What `render_passes` needs from an integrator (a frozen dataclass: static and hashable)."""
+    """What `render_passes` needs from an integrator (a frozen dataclass: static and hashable).
+
+    An integrator may also offer `wavefront(scene) -> Wavefront | None`: the same integrand as
+    a state machine of steps, which the film then runs with path regeneration (below).
+    """
 
     def dimension(self, scene: Scene) -> int: ...
 
     def build(self, scene: Scene) -> Callable[[Array, Array], Array]: ...
+
+
+class Wavefront(Protocol):
+    """A pixel integrand whose camera sample is a sequence of steps (a path's vertices).
+
+    `begin(pixel, u_film)` is the state of a new sample (`u_film = u[:film_dimension]`);
+    `step(state, u_step)` advances it by one step, the s-th step (from 0) reading
+    `u[film_dimension + s * step_dimension :][:step_dimension]`, and returns `(state, alive)`;
+    when `alive` is False the sample is done and `value(state)` `(3,)` is its contribution,
+    equal to `build(scene)(pixel, u)`. At most `max_steps` steps are taken. All functions act
+    on one sample (the film vmaps them); states are pytrees of arrays.
+    """
+
+    film_dimension: int
+    step_dimension: int
+    max_steps: int
+
+    def begin(self, pixel: Array, u_film: Array) -> object: ...
+
+    def step(self, state: object, u_step: Array) -> tuple[object, Array]: ...
+
+    def value(self, state: object) -> Array: ...
 
 
 def padded_stratified(key, num_points: int, dimension: int, *, dtype=None) -> Array:
@@ -139,6 +169,7 @@ def render_passes(
     block = SAMPLE_BLOCK if continues else samples_per_pass
     num_blocks = -(-max(samples_per_pass, SHARED_PASS) // block) if continues else 1
     options = (integrand, points, continues, block, num_blocks, chunk_pixels, dtype)
+    options += (REGENERATION,)
     mesh = resolve_mesh(mesh)
     count = jnp.asarray(samples_per_pass, jnp.uint32)
     total = None
@@ -165,20 +196,17 @@ def render_passes(
 
 def _render_pass_impl(
     scene, key, start, count, integrand, points, continues, block, num_blocks, chunk_pixels,
-    dtype, mesh,
+    dtype, regeneration, mesh,
 ):  # fmt: skip
     """One pass: `count` (run-time) samples per pixel from index `start` of each pixel's stream.
 
-    For a point set with `start`, up to `num_blocks` steps of `block` samples per pixel are
-    evaluated (steps from `count` on are skipped, the last step's surplus rows are masked out)
-    and merged with `combine`, so the program does not depend on `count <= num_blocks * block`;
-    otherwise `count == block` samples are drawn at once.
+    For a point set with `start`, up to `num_blocks` blocks of `block` samples per pixel are
+    generated (blocks from `count` on are skipped, the surplus of the last is masked out), so
+    the program does not depend on `count <= num_blocks * block`; otherwise `count == block`
+    samples are drawn at once. An integrand with a `Wavefront` runs with path regeneration
+    (`_regenerating_rows`); others per pixel (`_per_pixel_chunk`).
     """
-    from ..estimators import combine, from_contributions
-
     camera = scene.camera
-    dimension = integrand.dimension(scene)
-    f = integrand.build(scene)
     # Pixel coordinates from an iota (row-major, as `pixel_coordinates`) rather than a
     # (num_pixels, 2) constant embedded in the program.
     indices = jnp.arange(camera.num_pixels, dtype=jnp.uint32)
@@ -186,6 +214,35 @@ def _render_pass_impl(
         [(indices % camera.width).astype(jnp.int32), (indices // camera.width).astype(jnp.int32)],
         axis=1,
     )
+    options = (integrand, points, continues, block, num_blocks, dtype)
+    wavefront = getattr(integrand, "wavefront", None)
+    if regeneration and wavefront is not None and wavefront(scene) is not None:
+
+        def device_rows(inputs):
+            return _wavefront_rows(options, chunk_pixels, scene, key, start, count, *inputs)
+
+        # One call per device over all of its pixels (one queue of samples).
+        estimates = map_pixels(
+            device_rows, (pixels, indices), mesh, camera.num_pixels, batched=True
+        )
+    else:
+
+        def chunk(inputs):
+            return _per_pixel_chunk(options, scene, key, start, count, *inputs)
+
+        estimates = map_pixels(chunk, (pixels, indices), mesh, chunk_pixels, batched=True)
+    shape = (camera.height, camera.width)
+    return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
+
+
+def _per_pixel_chunk(options, scene, key, start, count, pixels, indices) -> Estimate:
+    """The estimates of the pixels `pixels` `(P, 2)` (stream indices `indices` `(P,)`), each
+    pixel's samples in blocks of `block` through `integrand.build(scene)`."""
+    from ..estimators import combine, from_contributions
+
+    integrand, points, continues, block, num_blocks, dtype = options
+    dimension = integrand.dimension(scene)
+    f = integrand.build(scene)
 
     def block_estimate(pixel, pixel_key, first, mask=None):
         if continues:
@@ -195,8 +252,7 @@ def _render_pass_impl(
         values = jax.vmap(lambda row: f(pixel, row))(u)
         return from_contributions(values, mask)
 
-    def pixel_estimate(inputs):
-        pixel, index = inputs
+    def pixel_estimate(pixel, index):
         pixel_key = jax.random.fold_in(key, index)
         if not continues:
             return block_estimate(pixel, pixel_key, start)
@@ -216,9 +272,177 @@ def _render_pass_impl(
         firsts = jnp.arange(num_blocks, dtype=jnp.uint32) * jnp.uint32(block)
         return jax.lax.scan(step, empty, firsts)[0]
 
-    estimates = map_pixels(pixel_estimate, (pixels, indices), mesh, chunk_pixels)
-    shape = (camera.height, camera.width)
-    return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
+    return jax.vmap(pixel_estimate)(pixels, indices)
 
 
-_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(4, 12)))
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _wavefront_rows(options, chunk_pixels, scene, key, start, count, pixels, indices):
+    """The estimates of the pixels `pixels` `(R, 2)` (stream indices `(R,)`), computed with
+    path regeneration (`_regenerating_rows`) and differentiated through `_per_pixel_chunk` in
+    chunks of `chunk_pixels` (a `while_loop` has no reverse mode; both give the same values)."""
+    return _regenerating_rows(options, chunk_pixels, scene, key, start, count, pixels, indices)
+
+
+@_wavefront_rows.defjvp
+def _wavefront_rows_jvp(options, chunk_pixels, primals, tangents):
+    def per_pixel(scene, key, start, count, pixels, indices):
+        def chunk(inputs):
+            return _per_pixel_chunk(options, scene, key, start, count, *inputs)
+
+        return _even_map(chunk, (pixels, indices), chunk_pixels, batched=True)
+
+    return jax.jvp(per_pixel, primals, tangents)
+
+
+def _regenerating_rows(options, chunk_pixels, scene, key, start, count, pixels, indices):
+    """`_per_pixel_chunk` of all rows by path regeneration over one queue of samples.
+
+    The rows are split into segments of at most `chunk_pixels` pixels; segment `k` holds
+    `size * count` samples (its `r`-th is sample `r // size` of its pixel `r % size`, so the
+    lanes start on every pixel at once), the queue is the segments in order. `size *
+    SAMPLE_BLOCK` lanes step their samples through the integrand's `Wavefront`, one step per
+    iteration of a `while_loop`; a lane whose sample ended writes its value and takes the next
+    sample of the queue (ranked by a prefix sum over the free lanes), so lanes stay busy
+    however unequal the samples' lengths (Russian roulette, escaped rays), where running every
+    sample `max_steps` steps would mask finished lanes. Two segments are held at a time (their
+    points and values, in two slots): when every sample of the older one is done, its
+    estimates are written out and the segment after the newer one is loaded into its slot, so
+    memory is bounded and lanes run on across segment ends (only the queue's end idles lanes).
+    """
+    from ..estimators import combine, from_contributions
+
+    integrand, points, continues, block, num_blocks, dtype = options
+    wave = integrand.wavefront(scene)
+    dimension = integrand.dimension(scene)
+    film, width = wave.film_dimension, wave.step_dimension
+    rows = pixels.shape[0]
+    segments = -(-rows // chunk_pixels)
+    size = -(-rows // segments)
+    pixels, indices = _pad_rows((pixels, indices), rows, segments * size)
+    per_pixel = num_blocks * block
+    slot_rows = size * per_pixel  # row (slot * size + pixel) * per_pixel + sample
+    lanes = size * min(SAMPLE_BLOCK, per_pixel)
+    count = count.astype(jnp.int32)
+    segment_samples = size * count
+    total = segments * segment_samples
+    columns = max(dimension, film + width)  # max_depth 1: steps read no uniforms
+
+    def load(tables, slot, segment):
+        # Writes the segment's points into slot `slot` in place, only the blocks of samples
+        # below `count` (the rest of the slot is never read). Past the last segment it
+        # rewrites the last one (unused) rather than branch: a `cond` copied the tables.
+        first = jnp.minimum(segment, segments - 1) * size
+        keys = jax.vmap(lambda index: jax.random.fold_in(key, index))(
+            jax.lax.dynamic_slice_in_dim(indices, first, size)
+        )
+
+        def write(b, tables):
+            first = start + jnp.uint32(block) * b.astype(jnp.uint32)
+            if continues:
+                u = jax.vmap(lambda k: points(k, block, dimension, start=first, dtype=dtype))(keys)
+            else:
+                u = jax.vmap(lambda k: points(k, block, dimension, dtype=dtype))(keys)
+            tables = tables.reshape(2 * size, per_pixel, columns)
+            corner = (jnp.int32(slot) * size, b * block, jnp.int32(0))
+            tables = jax.lax.dynamic_update_slice(tables, u, corner)
+            return tables.reshape(2 * slot_rows, columns)
+
+        return jax.lax.fori_loop(jnp.int32(0), -(-count // block), write, tables)
+
+    def locate(ids):
+        # Non-negative ints: truncating division (`lax.div`) needs no floor correction.
+        segment = jax.lax.div(ids, segment_samples)
+        rest = ids - segment * segment_samples
+        sample, pixel = jax.lax.div(rest, jnp.int32(size)), jax.lax.rem(rest, jnp.int32(size))
+        return segment, ((segment % 2) * size + pixel) * per_pixel + sample, pixel
+
+    def begin(tables, ids):
+        segment, row, pixel = locate(ids)
+        return jax.vmap(wave.begin)(pixels[segment * size + pixel], tables[row, :film])
+
+    def uniforms(tables, rows, steps):
+        def one(row, offset):
+            return jax.lax.dynamic_slice(tables, (row, offset.astype(row.dtype)), (1, width))[0]
+
+        return jax.vmap(one)(rows, film + steps * width)
+
+    def select(take, new, old):
+        return jax.tree.map(
+            lambda a, b: jnp.where(take.reshape(take.shape + (1,) * (a.ndim - 1)), a, b), new, old
+        )
+
+    offsets = jnp.arange(block)
+
+    def estimates(values, slot):
+        # Merged block by block over the blocks below `count` only, so that a pass of few
+        # samples does not pay for the slot's full capacity.
+        values = values.reshape(2 * size, per_pixel, 3)
+
+        def merge(b, total):
+            corner = (jnp.int32(slot) * size, b * block, jnp.int32(0))
+            chunk = jax.lax.dynamic_slice(values, corner, (size, block, 3))
+            mask = b * block + offsets < count
+            new = jax.vmap(from_contributions, in_axes=(0, None))(chunk, mask)
+            return jax.vmap(combine)(total, new)
+
+        zero, channels = jnp.zeros(size, dtype), jnp.zeros((size, 3), dtype)
+        empty = Estimate(channels, channels, zero, zero, zero)
+        return jax.lax.fori_loop(jnp.int32(0), -(-count // block), merge, empty)
+
+    shapes = jax.eval_shape(estimates, jnp.zeros((2 * slot_rows, 3), dtype), 0)
+    output = jax.tree.map(lambda s: jnp.zeros((segments * size,) + s.shape[1:], s.dtype), shapes)
+
+    def run_segment(oldest, carry):
+        # Step the lanes until every sample of the oldest held segment is done (lanes run on
+        # into the newer one meanwhile), then write its estimates and load the one after next.
+        # Two nested loops rather than one with a `cond`: the points are then a loop
+        # invariant of the inner loop, where a `cond` in its body made XLA copy them per step.
+        state, ids, steps, active, following, tables, values, output = carry
+        end = (oldest + 1) * segment_samples
+        held = jnp.minimum(total, (oldest + 2) * segment_samples)
+
+        def unfinished(inner):
+            _, ids, _, active, following, _ = inner
+            return (following < end) | jnp.any(active & (ids < end))
+
+        def step(inner):
+            state, ids, steps, active, following, values = inner
+            _, rows, _ = locate(ids)
+            stepped, alive = jax.vmap(wave.step)(state, uniforms(tables, rows, steps))
+            alive = alive & active & (steps + 1 < wave.max_steps)
+            # Lanes that did not end write out of bounds, which `drop` discards.
+            values = values.at[jnp.where(active & ~alive, rows, 2 * slot_rows)].set(
+                jax.vmap(wave.value)(stepped).astype(dtype), mode="drop"
+            )
+            free = ~alive
+            new_ids = following + jnp.cumsum(free, dtype=jnp.int32) - 1
+            take = free & (new_ids < held)
+            state = select(take, begin(tables, jnp.minimum(new_ids, total - 1)), stepped)
+            ids = jnp.where(take, new_ids, ids)
+            steps = jnp.where(take, 0, steps + 1)
+            following = jnp.minimum(following + jnp.sum(free, dtype=jnp.int32), held)
+            return state, ids, steps, alive | take, following, values
+
+        inner = jax.lax.while_loop(unfinished, step, (state, ids, steps, active, following, values))
+        state, ids, steps, active, following, values = inner
+        output = jax.tree.map(
+            lambda out, new: jax.lax.dynamic_update_slice_in_dim(out, new, oldest * size, 0),
+            output, estimates(values, oldest % 2),
+        )  # fmt: skip
+        # Every value below `count` of the slot is written before it is read: no zeroing.
+        tables = load(tables, oldest % 2, oldest + 2)
+        return state, ids, steps, active, following, tables, values, output
+
+    tables = load(jnp.zeros((2 * slot_rows, columns), dtype), 0, 0)
+    if segments > 1:
+        tables = load(tables, 1, 1)
+    values = jnp.zeros((2 * slot_rows, 3), dtype)
+    ids = jnp.arange(lanes, dtype=jnp.int32)
+    state = begin(tables, jnp.minimum(ids, total - 1))
+    carry = (state, ids, jnp.zeros(lanes, jnp.int32), ids < total, jnp.minimum(lanes, total),
+             tables, values, output)  # fmt: skip
+    output = jax.lax.fori_loop(jnp.int32(0), jnp.int32(segments), run_segment, carry)[-1]
+    return jax.tree.map(lambda leaf: leaf[:rows], output)
+
+
+_render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(4, 13)))

@@ -102,11 +102,28 @@ def emission_weight(
     sampler would have chosen the hit point; 1 when the hit is not on an emitter (nothing else
     samples it: the environment, a miss) or the material is a Dirac one.
     """
-    dtype = at.position.dtype
+    return emission_weight_from(
+        scene, at.position, at.is_delta, hit, brdf_pdf, counts=counts, heuristic=heuristic
+    )
+
+
+def emission_weight_from(
+    scene: Scene,
+    position: Float[Array, "3"],
+    is_delta: Bool[Array, ""],
+    hit: Hit,
+    brdf_pdf: Float[Array, ""],
+    *,
+    counts: tuple[float, float] = (1.0, 1.0),
+    heuristic: str = "power",
+) -> Float[Array, ""]:
+    """`emission_weight` from the sampling vertex's `position` `(3,)` and `is_delta` `()`
+    alone (all it depends on), for integrators that keep only those between steps."""
+    dtype = position.dtype
     emitter = scene.emitter_of[jnp.maximum(hit.primitive, 0)]
     on_light = hit.valid & (emitter >= 0)
-    light_pdf = light_sampler(scene).pdf(at.position, jnp.maximum(emitter, 0), hit.position)
+    light_pdf = light_sampler(scene).pdf(position, jnp.maximum(emitter, 0), hit.position)
     light_pdf = jnp.where(on_light, light_pdf.astype(dtype), 0.0)
     densities = jnp.stack([light_pdf, jnp.asarray(brdf_pdf, dtype)])
     weight = mis_weights(densities, jnp.asarray(counts, dtype), heuristic)[1]
-    return jnp.where(at.is_delta | ~on_light, jnp.ones((), dtype), weight)
+    return jnp.where(is_delta | ~on_light, jnp.ones((), dtype), weight)

@@ -31,6 +31,7 @@ the throughput is, and the weight divides by it).
 
 import dataclasses
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -47,7 +48,7 @@ from ._distribution import (
 from ._film import padded_stratified as padded_stratified  # re-exported (jaxmc.render)
 from ._film import render_passes
 from ._geometry import offset_origin
-from ._nee import LIGHT_DIMENSION, emission_weight, light_sample, vertex
+from ._nee import LIGHT_DIMENSION, emission_weight_from, light_sample, vertex
 from ._scene import Scene, apply_material, closest_hit, emitted_radiance, material_sample
 
 INTEGRATORS = ("path", "implicit", "distribution")
@@ -153,63 +154,139 @@ def trace_path(
             f"u must have shape ({(max_depth - 1) * per_bounce},) for max_depth={max_depth}, "
             f"got {u.shape}."
         )
-    nee = integrator == "path" and _has_lights(scene)
-    light_dim = LIGHT_DIMENSION if nee else 0
-    material_dim = scene.material_dimension
+    steps = PathSteps(scene, integrator, max_depth, rr, rr_depth)
+    state = steps.start(origin, direction)
+    # One step per vertex (trace, emission, then shading); the last step only traces, so its
+    # uniforms are a zero block. A finished path is frozen by `where` (its later steps run on
+    # a finite state and are discarded), which keeps `trace_path` differentiable.
+    blocks = jnp.concatenate([u, jnp.zeros(per_bounce, dtype)]).reshape(max_depth, per_bounce)
 
-    hit = closest_hit(scene, origin, direction)
-    radiance = emitted_radiance(scene, hit, direction).astype(dtype)
-    if max_depth == 1:
-        return radiance
+    def body(carry, u_step):
+        state, alive = carry
+        stepped, still = steps.step(state, u_step)
+        state = jax.tree.map(lambda new, old: jnp.where(alive, new, old), stepped, state)
+        return (state, alive & still), None
 
-    def bounce(carry, inputs):
-        hit, direction, throughput, radiance, alive = carry
-        u_k, depth = inputs
-        alive = alive & hit.valid
+    (state, _), _ = jax.lax.scan(body, (state, jnp.asarray(True)), blocks)
+    return state.radiance
+
+
+class PathState(NamedTuple):
+    """A path between two steps of `PathSteps`: the ray to trace next and what it carries.
+
+    Attributes:
+        origin, direction: the pending ray, `(3,)` each.
+        throughput: path throughput up to the pending ray, `(3,)`.
+        radiance: radiance gathered so far, `(3,)`.
+        depth: path vertices found so far (0 before the camera ray is traced), int `()`.
+        previous: the vertex the pending ray leaves (the camera for the first), `(3,)`.
+        previous_delta: whether that vertex's material is a Dirac one (the camera counts as
+            one: its ray's emission gets MIS weight 1), `()`.
+        previous_pdf: the solid-angle density with which the pending direction was sampled,
+            `()` (0 for the camera ray).
+    """
+
+    origin: Array
+    direction: Array
+    throughput: Array
+    radiance: Array
+    depth: Array
+    previous: Array
+    previous_delta: Array
+    previous_pdf: Array
+
+
+class PathSteps:
+    """The `"path"` and `"implicit"` integrators as a sequence of steps, one per path vertex.
+
+    A step traces the pending ray, adds the emission it finds (with the MIS weight of the BRDF
+    sample that chose it, for `"path"`), and, unless the path ends there (a miss, `max_depth`
+    vertices, a zero-density sample or Russian roulette), shades the new vertex: one light
+    sample (`"path"`), one BRDF sample and the roulette test, reading `bounce_dimension`
+    uniforms. `trace_path` runs the steps in a `scan`; the film (`_film.Wavefront`) runs them
+    with path regeneration. Both give the same radiance for the same uniforms.
+    """
+
+    def __init__(self, scene: Scene, integrator: str, max_depth: int, rr: str, rr_depth: int):
+        self.scene = scene
+        self.max_depth = max_depth
+        self.rr = rr
+        self.rr_depth = rr_depth
+        self.nee = integrator == "path" and _has_lights(scene)
+        self.light_dimension = LIGHT_DIMENSION if self.nee else 0
+        self.film_dimension = 2
+        self.step_dimension = bounce_dimension(scene, integrator)
+        self.max_steps = max_depth
+
+    def start(self, origin: Array, direction: Array) -> PathState:
+        """The state of a path whose camera ray is `(origin, direction)`, `(3,)` each."""
+        dtype = origin.dtype
+        one, zero = jnp.ones(3, dtype), jnp.zeros(3, dtype)
+        return PathState(
+            origin, direction.astype(dtype), one, zero, jnp.asarray(0, jnp.int32), origin,
+            jnp.asarray(True), jnp.zeros((), dtype),
+        )  # fmt: skip
+
+    def begin(self, pixel: Array, u_film: Array) -> PathState:
+        """`start` for the camera ray through `pixel` `(2,)` at film uniforms `u_film` `(2,)`."""
+        from ._camera import camera_ray
+
+        return self.start(*camera_ray(self.scene.camera, pixel, u_film))
+
+    def value(self, state: PathState) -> Array:
+        """The path's radiance estimate, `(3,)`."""
+        return state.radiance
+
+    def step(self, state: PathState, u_k: Array) -> tuple[PathState, Array]:
+        """One vertex: `(next state, alive)`; `u_k` `(bounce_dimension,)` shades the vertex."""
+        scene, dtype = self.scene, state.origin.dtype
+        hit = closest_hit(scene, state.origin, state.direction)
+        emitted = emitted_radiance(scene, hit, state.direction).astype(dtype)
+        if self.nee:
+            emitted = emitted * emission_weight_from(
+                scene, state.previous, state.previous_delta, hit, state.previous_pdf
+            )
+        throughput = state.throughput
+        radiance = state.radiance + throughput * emitted
+        depth = state.depth + 1
+        alive = hit.valid & (depth < self.max_depth)
+
         material = scene.material_of[jnp.maximum(hit.primitive, 0)]
-        # A dead path shades a harmless stand-in so no NaN reaches even masked lanes.
+        # A path that ends here shades a harmless stand-in, so no NaN reaches even masked lanes.
         position = jnp.where(alive, hit.position, jnp.zeros_like(hit.position))
         normal = jnp.where(alive, hit.normal, jnp.array([0.0, 0.0, 1.0], dtype))
-        at = vertex(scene, position, normal, -direction, material)
-
-        if nee:
+        at = vertex(scene, position, normal, -state.direction, material)
+        light_dim = self.light_dimension
+        if self.nee:
             value = light_sample(scene, at, u_k[:light_dim], mis=True)
             radiance = radiance + jnp.where(alive, throughput * value, 0.0)
 
-        sample = material_sample(scene, material, at.wo, u_k[light_dim : light_dim + material_dim])
+        material_u = u_k[light_dim : light_dim + scene.material_dimension]
+        sample = material_sample(scene, material, at.wo, material_u)
         throughput = throughput * sample.weight.astype(dtype)
         alive = alive & (sample.pdf > 0.0)
-        survive_u = u_k[-1]
-        if rr != "none":
+        if self.rr != "none":
             largest = jnp.max(throughput)
-            if rr == "mitsuba":
+            if self.rr == "mitsuba":
                 q = jnp.minimum(largest, _MITSUBA_MAX_SURVIVAL)
-            elif rr == "pbrt":
+            elif self.rr == "pbrt":
                 q = jnp.where(largest < 1.0, largest, 1.0)
             else:
                 bound = apply_material(scene, material, lambda m: m.albedo_bound())
                 q = jnp.clip(jnp.max(bound).astype(dtype), 0.0, 1.0)
-            active = depth >= rr_depth
-            survives = survive_u < q
-            alive = alive & (~active | survives)
+            active = depth >= self.rr_depth
+            alive = alive & (~active | (u_k[-1] < q))
             throughput = jnp.where(
                 active, throughput * safe_divide(jnp.ones((), dtype), q), throughput
             )
         alive = alive & (jnp.max(throughput) > 0.0)
 
         wi_world = warp.to_world(at.frame, sample.wi.astype(dtype))
-        next_hit = closest_hit(scene, offset_origin(position, normal, wi_world), wi_world)
-        emitted = emitted_radiance(scene, next_hit, wi_world).astype(dtype)
-        if nee:
-            emitted = emitted * emission_weight(scene, at, next_hit, sample.pdf)
-        radiance = radiance + jnp.where(alive, throughput * emitted, 0.0)
-        return (next_hit, wi_world, throughput, radiance, alive), None
-
-    blocks = u.reshape(max_depth - 1, per_bounce)
-    vertices = jnp.arange(1, max_depth, dtype=jnp.int32)
-    carry = (hit, direction, jnp.ones(3, dtype), radiance, jnp.asarray(True))
-    (_, _, _, radiance, _), _ = jax.lax.scan(bounce, carry, (blocks, vertices))
-    return radiance
+        state = PathState(
+            offset_origin(position, normal, wi_world), wi_world, throughput, radiance, depth,
+            position, at.is_delta, sample.pdf.astype(dtype),
+        )  # fmt: skip
+        return state, alive
 
 
 def path_integrand(
@@ -270,6 +347,13 @@ class PathIntegrand:
             scene, integrator=self.integrator, max_depth=self.max_depth, rr=self.rr,
             rr_depth=self.rr_depth, branching=self.branching, threshold=self.threshold,
         )  # fmt: skip
+
+    def wavefront(self, scene: Scene) -> PathSteps | None:
+        """`PathSteps` for `"path"` and `"implicit"` (a `_film.Wavefront`); None for
+        `"distribution"`, whose tree of rays is not one sequence of steps."""
+        if self.integrator == "distribution":
+            return None
+        return PathSteps(scene, self.integrator, self.max_depth, self.rr, self.rr_depth)
 
 
 def render_path(
