@@ -315,10 +315,10 @@ def _regenerating_rows(options, chunk_pixels, scene, key, start, count, pixels, 
     wave = integrand.wavefront(scene)
     dimension = integrand.dimension(scene)
     film, width = wave.film_dimension, wave.step_dimension
-    rows = pixels.shape[0]
-    segments = -(-rows // chunk_pixels)
-    size = -(-rows // segments)
-    pixels, indices = _pad_rows((pixels, indices), rows, segments * size)
+    num_rows = pixels.shape[0]
+    segments = -(-num_rows // chunk_pixels)
+    size = -(-num_rows // segments)
+    pixels, indices = _pad_rows((pixels, indices), num_rows, segments * size)
     per_pixel = num_blocks * block
     slot_rows = size * per_pixel  # row (slot * size + pixel) * per_pixel + sample
     lanes = size * min(SAMPLE_BLOCK, per_pixel)
@@ -357,8 +357,9 @@ def _regenerating_rows(options, chunk_pixels, scene, key, start, count, pixels, 
         return segment, ((segment % 2) * size + pixel) * per_pixel + sample, pixel
 
     def begin(tables, ids):
+        # The new samples' states and table rows (kept per lane: no division per step).
         segment, row, pixel = locate(ids)
-        return jax.vmap(wave.begin)(pixels[segment * size + pixel], tables[row, :film])
+        return jax.vmap(wave.begin)(pixels[segment * size + pixel], tables[row, :film]), row
 
     def uniforms(tables, rows, steps):
         def one(row, offset):
@@ -395,19 +396,18 @@ def _regenerating_rows(options, chunk_pixels, scene, key, start, count, pixels, 
     def run_segment(oldest, carry):
         # Step the lanes until every sample of the oldest held segment is done (lanes run on
         # into the newer one meanwhile), then write its estimates and load the one after next.
-        # Two nested loops rather than one with a `cond`: the points are then a loop
-        # invariant of the inner loop, where a `cond` in its body made XLA copy them per step.
-        state, ids, steps, active, following, tables, values, output = carry
+        # Two nested loops rather than one with a `cond` in its body, which made XLA copy the
+        # points at every step.
+        state, ids, rows, steps, active, following, tables, values, output = carry
         end = (oldest + 1) * segment_samples
         held = jnp.minimum(total, (oldest + 2) * segment_samples)
 
         def unfinished(inner):
-            _, ids, _, active, following, _ = inner
+            _, ids, _, _, active, following, _, _ = inner
             return (following < end) | jnp.any(active & (ids < end))
 
         def step(inner):
-            state, ids, steps, active, following, values = inner
-            _, rows, _ = locate(ids)
+            state, ids, rows, steps, active, following, values, tables = inner
             stepped, alive = jax.vmap(wave.step)(state, uniforms(tables, rows, steps))
             alive = alive & active & (steps + 1 < wave.max_steps)
             # Lanes that did not end write out of bounds, which `drop` discards.
@@ -417,32 +417,36 @@ def _regenerating_rows(options, chunk_pixels, scene, key, start, count, pixels, 
             free = ~alive
             new_ids = following + jnp.cumsum(free, dtype=jnp.int32) - 1
             take = free & (new_ids < held)
-            state = select(take, begin(tables, jnp.minimum(new_ids, total - 1)), stepped)
-            ids = jnp.where(take, new_ids, ids)
+            fresh, fresh_rows = begin(tables, jnp.minimum(new_ids, total - 1))
+            state = select(take, fresh, stepped)
+            ids, rows = jnp.where(take, new_ids, ids), jnp.where(take, fresh_rows, rows)
             steps = jnp.where(take, 0, steps + 1)
             following = jnp.minimum(following + jnp.sum(free, dtype=jnp.int32), held)
-            return state, ids, steps, alive | take, following, values
+            return state, ids, rows, steps, alive | take, following, values, tables
 
-        inner = jax.lax.while_loop(unfinished, step, (state, ids, steps, active, following, values))
-        state, ids, steps, active, following, values = inner
+        # The points travel through the inner loop's carry (unchanged) rather than as a
+        # captured invariant, which XLA copied twice per segment (92 MB at 4096 pixels).
+        inner = (state, ids, rows, steps, active, following, values, tables)
+        inner = jax.lax.while_loop(unfinished, step, inner)
+        state, ids, rows, steps, active, following, values, tables = inner
         output = jax.tree.map(
             lambda out, new: jax.lax.dynamic_update_slice_in_dim(out, new, oldest * size, 0),
             output, estimates(values, oldest % 2),
         )  # fmt: skip
         # Every value below `count` of the slot is written before it is read: no zeroing.
         tables = load(tables, oldest % 2, oldest + 2)
-        return state, ids, steps, active, following, tables, values, output
+        return state, ids, rows, steps, active, following, tables, values, output
 
     tables = load(jnp.zeros((2 * slot_rows, columns), dtype), 0, 0)
     if segments > 1:
         tables = load(tables, 1, 1)
     values = jnp.zeros((2 * slot_rows, 3), dtype)
     ids = jnp.arange(lanes, dtype=jnp.int32)
-    state = begin(tables, jnp.minimum(ids, total - 1))
-    carry = (state, ids, jnp.zeros(lanes, jnp.int32), ids < total, jnp.minimum(lanes, total),
-             tables, values, output)  # fmt: skip
+    state, rows = begin(tables, jnp.minimum(ids, total - 1))
+    carry = (state, ids, rows, jnp.zeros(lanes, jnp.int32), ids < total,
+             jnp.minimum(lanes, total), tables, values, output)  # fmt: skip
     output = jax.lax.fori_loop(jnp.int32(0), jnp.int32(segments), run_segment, carry)[-1]
-    return jax.tree.map(lambda leaf: leaf[:rows], output)
+    return jax.tree.map(lambda leaf: leaf[:num_rows], output)
 
 
 _render_pass = jax.jit(_render_pass_impl, static_argnums=tuple(range(4, 13)))
