@@ -385,8 +385,13 @@ def render_path(
     The image is rendered in passes of `samples_per_pass` samples per pixel, merged with
     `jaxmc.combine`; a point set with a `start` argument (`independent`, `sobol`, `halton`)
     continues its per-pixel sequence from pass to pass, others get a fresh key per pass.
-    Pixels are evaluated `chunk_pixels` at a time (`lax.map`), so about `chunk_pixels * 4`
-    paths (`chunk_pixels * samples_per_pass` for stratified designs) are alive at once.
+    `"path"` and `"implicit"` run with path regeneration: `chunk_pixels * 4` lanes trace one
+    path each, one vertex per step, and a lane whose path ended takes the next sample of the
+    pass (see docs/render_architecture.md); the points of two segments of `chunk_pixels`
+    pixels are held at a time. `"distribution"` evaluates `chunk_pixels` pixels at a time
+    (`lax.map`), about `chunk_pixels * 4` camera samples at once (`chunk_pixels *
+    samples_per_pass` for stratified designs). The image is the same either way up to
+    rounding, and `jax.grad` of it goes through the per-pixel form.
 
     The reported standard error is that of iid samples (the spread of the contributions over
     the square root of their count); for stratified or QMC points it over-states the error.
@@ -408,8 +413,9 @@ def render_path(
             former threefry default compiled no faster with XLA's current emitters, 16.0 s
             both for a depth-3 tree).
         samples_per_pass: samples per pixel per compiled pass (default: all, at most 64).
-        chunk_pixels: pixels per `lax.map` step (default 4096: 16384 paths per step, 1.2x the
-            paths/s of 1024 on the Cornell box at 256², measured interleaved in one process).
+        chunk_pixels: pixels per segment of the regenerating loop, or per `lax.map` step
+            (default 4096: 16384 lanes; on the Cornell box at 256² 1.1x the paths/s of 1024
+            and of 8192, measured interleaved in one process).
         progress: show a tqdm bar over passes.
         on_pass: called as `on_pass(index, seconds)` after each pass, with its wall time
             (`block_until_ready`; the first includes compilation).
