@@ -27,6 +27,10 @@ plugins:
         python:
           paths: [.]
           options:
+            # jaxmc's lazily imported top-level names (`jaxmc.integrate`, ...) under their
+            # public paths, so the inventory and cross-references use `jaxmc.integrate`.
+            extensions:
+              - docs/griffe_lazy_names.py:LazyNames
             docstring_style: google
             docstring_options:
               # Shapes, dtypes and measures are given in the prose of each entry; many
@@ -43,6 +47,10 @@ plugins:
 
 not_in_nav: |
   /figures/*.md
+
+# The griffe extension above is build code, not a page or asset of the site.
+exclude_docs: |
+  *.py
 
 nav:
   - Home: index.md
@@ -66,10 +74,10 @@ nav:
       - Estimators and integrate: estimators.md
       - Quadrature: quadrature.md
       - The curse of dimensionality: curse_of_dimensionality.md
-      - Error against run time: report.md
+      - Convergence reports (jaxmc.report): report.md
       - Testing your samplers: testing.md
       - Genz test integrands: integrands.md
-      - Numerical stability: stability.md
+      - "Numerical stability: the stiff and extreme battery": stability.md
       - Bad input: bad_input.md
       - "Rendering: shapes, scenes, camera, images": render_scenes.md
       - "Rendering: materials": render_materials.md
@@ -77,7 +85,7 @@ nav:
       - "Rendering: direct illumination and MIS": render_direct.md
       - "Rendering: path tracing": render_path.md
       - "Rendering: how the core fits together": render_architecture.md
-      - Learning importance distributions: learn.md
+      - Learning importance distributions (jaxmc.learn): learn.md
       - Scale-out: scale.md
   - API reference:
       - jaxmc: api/jaxmc.md

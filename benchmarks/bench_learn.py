@@ -16,14 +16,17 @@ Cases (i-flow's test functions, arXiv:2001.05486, plus a sphere case):
 
 Every method gets the same total budget `B` of integrand evaluations, training included:
 
-- jaxmc: `learn.fit` trains on `num_evaluations` samples (surveys or steps), then the other
-  `B - num_evaluations` samples, drawn iid from the fitted `Defensive` model inside the same
-  jitted program, give the estimate and its standard error. `fit`'s own validation samples
-  (2 x num_samples: fitted and prior) are diagnostics and are not counted (they could be folded
-  into the estimate);
+- jaxmc: every integrand evaluation of the method counts against B. `learn.fit` trains on
+  `num_evaluations` samples (surveys or steps) and validates on `num_validation_evaluations`
+  more (2 x its `num_samples`: fitted model and prior; 2 x 8192 = 25 % of B = 2^16 at the
+  defaults), and the remaining `B - num_evaluations - num_validation_evaluations` samples, drawn
+  iid from the fitted `Defensive` model inside the same jitted program, give the estimate and
+  its standard error. (Until this was counted, the final estimate had 2 x num_samples more
+  samples than B allowed; the table in docs/benchmarks.md predates the change.)
 - vegas (batch integrand, numpy): `nitn_train` adaptive iterations (discarded) whose evaluations
   add up to about jaxmc's training budget, then iterations with `adapt=False` until B; every
-  integrand call is counted;
+  integrand call is counted. vegas 6 draws its random numbers from `gvar.RNG`, seeded with
+  `gvar.ranseed(seed)` (`np.random.seed` does not reach it), so a row can be reproduced;
 - plain MC: the exact relative variance (E_p0[f^2]/I^2 - 1, analytic or by quadrature).
 
 Reported per (case, method): the relative variance per sample sigma^2/I^2 of the final sampler
@@ -52,6 +55,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import gvar  # noqa: E402  (installed with vegas)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import vegas  # noqa: E402
@@ -269,9 +273,14 @@ def jaxmc_method(case: Case, method: str, budget: int, num_samples: int, seed: i
         train = settings["num_samples"] * settings["num_steps"]
     else:
         train = settings["num_samples"] * settings["rounds"]
-    final = budget - train
+    # fit validates on num_validation (default: its num_samples) draws from the fitted model and
+    # as many from the prior; they are integrand evaluations too, so they come out of B.
+    validation = 2 * settings["num_samples"]
+    final = budget - train - validation
     if final < 2:
-        raise ValueError(f"budget {budget} leaves no samples after training {train}")
+        raise ValueError(
+            f"budget {budget} leaves no samples after training {train} and validation {validation}"
+        )
     f = case.jax_f
 
     @jax.jit
@@ -292,6 +301,9 @@ def jaxmc_method(case: Case, method: str, budget: int, num_samples: int, seed: i
     steady = time.perf_counter() - start
     num_train = int(result.num_evaluations)
     assert num_train == train, (num_train, train)
+    # The budget arithmetic above assumes fit's validation size; fail loudly if fit changes it.
+    num_validation = int(result.num_validation_evaluations)
+    assert num_validation == validation, (num_validation, validation)
     mean, var = float(mean), float(var)
     error = math.sqrt(var / final)
     family_name = (
@@ -300,8 +312,9 @@ def jaxmc_method(case: Case, method: str, budget: int, num_samples: int, seed: i
     )  # fmt: skip
     return {
         "method": f"{family_name} {settings['mode']}",
-        "evaluations": num_train + final,
+        "evaluations": num_train + num_validation + final,
         "training_evaluations": num_train,
+        "validation_evaluations": num_validation,
         "estimate": mean,
         "standard_error": error,
         "relative_variance": var / case.integral**2,
@@ -316,7 +329,8 @@ def jaxmc_method(case: Case, method: str, budget: int, num_samples: int, seed: i
 
 
 def vegas_method(case: Case, budget: int, train: int, seed: int) -> dict:
-    np.random.seed(seed)
+    # vegas >= 6 samples with gvar's generator; np.random.seed left its rows unreproducible.
+    gvar.ranseed(seed)
     count = [0]
 
     @vegas.batchintegrand

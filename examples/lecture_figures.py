@@ -271,7 +271,7 @@ def importance_sampling(
 
     all_values, pdfs, f_grid = _run(draw, key)
     rows = {}
-    figure, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    figure, axes = plt.subplots(1, 2, figsize=(10, 4.4))
     axes[0].plot(grid, np.asarray(f_grid) / PEAK_INTEGRAL, "k", lw=2, label="f / I")
     for name, values, pdf in zip(samplers, all_values, pdfs, strict=True):
         values = np.asarray(values)
@@ -283,10 +283,13 @@ def importance_sampling(
                        label=f"{name}: sigma = {sigma:.3g}")  # fmt: skip
     axes[0].set_xlabel("x")
     axes[0].set_title("integrand and sampling densities")
-    axes[0].legend(fontsize=7, loc="upper center")
+    # Both panels are full of curves where a legend would go (the left one's two peaks, the
+    # right one's three lines span the whole height), so the legends sit below the axes.
+    below = {"fontsize": 7, "loc": "upper center", "bbox_to_anchor": (0.5, -0.16), "ncols": 2}
+    axes[0].legend(**below)
     axes[1].set_xlabel("N")
     axes[1].set_title(f"RMSE of f(X)/p(X) over {num_replicates} runs")
-    axes[1].legend(fontsize=7)
+    axes[1].legend(**{**below, "ncols": 1})
     path = _save(figure, out, "importance_sampling", dpi)
     return {"figure": path.name, "truth": PEAK_INTEGRAL, "budgets": budgets, "samplers": rows}
 
