@@ -6,6 +6,8 @@
 - `unbiasedness(estimator, truth)`: z-test of an estimate against a known value, and the
   honesty of its standard errors over independent replicates.
 - `white_furnace(render, albedo=, emission=, max_depth=)`: the furnace test of a renderer.
+- `support_coverage(f, proposal, domain)`: the proposal's pdf is nonzero wherever f is (an
+  importance-sampling proposal that misses part of f's support gives a confident wrong answer).
 
 Each returns a frozen result with `passed`, a one-line `message` and (where meaningful)
 `statistic` and `p_value`; `bool(result)` is `result.passed` and `result.check()` raises
@@ -31,6 +33,8 @@ from ._testing._round_trip import inverse_roundtrip as inverse_roundtrip
 from ._testing._round_trip import round_trip_error as round_trip_error
 from ._testing._statistics import chi_square_survival as chi_square_survival
 from ._testing._statistics import sidak_significance as sidak_significance
+from ._testing._support import SupportResult as SupportResult
+from ._testing._support import support_coverage as support_coverage
 from ._testing._unbiased import UnbiasednessResult as UnbiasednessResult
 from ._testing._unbiased import unbiasedness as unbiasedness
 
@@ -43,6 +47,7 @@ __all__ = [
     "NormalizationResult",
     "RoundTripResult",
     "SphericalDomain",
+    "SupportResult",
     "UnbiasednessResult",
     "chi2_test",
     "chi_square_survival",
@@ -52,6 +57,7 @@ __all__ = [
     "pdf_normalization",
     "round_trip_error",
     "sidak_significance",
+    "support_coverage",
     "unbiasedness",
     "white_furnace",
     "white_furnace_radiance",

@@ -723,3 +723,46 @@ def test_small_cone_is_stable_in_float32(key):
     np.testing.assert_allclose(cone.solid_angle, np.pi * radius**2, rtol=1e-6)
     directions, densities = jit_vmap(cone.sample_and_pdf)(jax.random.uniform(key, (256, 2)))
     np.testing.assert_allclose(densities, 1 / (np.pi * radius**2), rtol=1e-5)
+
+
+# The sample-shape convention of AbstractDistribution: one variable by construction -> (),
+# a point -> (k,), whatever the value of k (a 1-D Normal or UniformBox gives (1,)).
+_SCALAR_SAMPLES = {"Exponential", "InverseCDF", "PiecewiseConstant1D", "Discrete", "AliasTable"}
+
+
+def _shape_cases():
+    cases = [factory() for factory, _, _ in CASES.values()]
+    cases += [
+        dist.UniformBox([0.0], [1.0]),
+        dist.Discrete([1.0, 2.0]),
+        dist.AliasTable([1.0, 2.0]),
+        dist.Product([dist.Exponential(1.0), dist.Normal([0.0, 1.0])]),
+        dist.UniformTriangle([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]),
+    ]
+    return cases
+
+
+def test_one_sample_shape_convention_for_every_distribution():
+    """Every public distribution follows the documented convention: scalar samples for the
+    univariate classes, `(k,)` otherwise (k from the distribution, not from a value), and `pdf`
+    takes that shape to a scalar."""
+    seen = set()
+    for distribution in _shape_cases():
+        name = type(distribution).__name__
+        seen.add(name)
+        u = jnp.full((distribution.dimension,), 0.3)
+        sample = jax.eval_shape(distribution.sample, u)
+        if name == "Mixture":  # the components' common shape
+            first = distribution.components[0]
+            expected = jax.eval_shape(first.sample, jnp.full((first.dimension,), 0.3)).shape
+            assert sample.shape == expected, (name, sample.shape)
+        elif name in _SCALAR_SAMPLES:
+            assert sample.shape == (), (name, sample.shape)
+        else:
+            assert len(sample.shape) == 1 and sample.shape[0] >= 1, (name, sample.shape)
+        if name in ("Normal", "UniformBox"):
+            assert sample.shape == (distribution.dimension,), name
+        density = jax.eval_shape(distribution.pdf, jnp.zeros(sample.shape, sample.dtype))
+        assert density.shape == (), (name, density.shape)
+    public = {name for name in dist.__all__ if name != "AbstractDistribution"}
+    assert public <= seen, f"distributions without a shape case: {sorted(public - seen)}"

@@ -394,3 +394,42 @@ def test_fit_sweep_reuses_one_program_and_follows_the_parameter(key):
         assert abs(float(result.estimate.mean) - one**2) < 5 * error, centre
         sizes.append(len(_fit._INTEGRANDS))
     assert sizes[1] == sizes[0] < _fit._INTEGRANDS.size  # the second found the first entry
+
+
+def _relative_variance(family, f, key, num_samples=1 << 14):
+    """Var(f/q) / I^2 of one weight, from fresh samples of `family`."""
+    u = jax.random.uniform(key, (num_samples, family.dimension))
+    x, q = jax.vmap(family.sample_and_pdf)(u)
+    w = np.asarray(jax.vmap(f)(x) / q, np.float64)
+    return float(np.var(w, ddof=1) / np.mean(w) ** 2)
+
+
+def test_em_step_fits_a_logit_normal_mixture(key):
+    """Weighted EM in logit space: steps on a survey of the peaked 2-D `_bump` (uniform survey
+    points, weights f/1) cut the relative variance of the start by far more than sampling noise
+    (measured: 7.2 -> 0.10), and `fit(mode="closed_form")` with it gives an unbiased estimate."""
+    start = learn.LogitNormalMixture.init(jax.random.key(5), 2, 2, scale=1.0)
+    x, f, p = _survey(key, _bump)
+    fitted = start
+    for _ in range(5):
+        fitted = learn.em_step(fitted, x, f, p)
+    assert isinstance(fitted, learn.LogitNormalMixture)
+    before = _relative_variance(start, _bump, jax.random.key(11))
+    after = _relative_variance(fitted, _bump, jax.random.key(12))
+    assert after < before / 10, (before, after)
+    # The fitted mixture has the bump's shape: per axis about N(0.3, 0.1^2) in x (measured
+    # mean 0.302, 0.298 and sd 0.109 from 2^14 samples, standard error ~0.001).
+    samples = jax.vmap(fitted.sample)(jax.random.uniform(jax.random.key(13), (1 << 14, 2)))
+    np.testing.assert_allclose(np.mean(samples, axis=0), [0.3, 0.3], atol=0.02)
+    np.testing.assert_allclose(np.std(samples, axis=0), [0.1, 0.1], rtol=0.2)
+
+    result = learn.fit(_bump, start, key=key, mode="closed_form", rounds=2, num_samples=4096)
+    assert float(result.variance_reduction) > 10
+    axis = math.sqrt(0.02 * math.pi) / 2 * (erf(0.7 / math.sqrt(0.02)) + erf(0.3 / math.sqrt(0.02)))
+    _check_estimate(result, float(axis) ** 2)
+
+
+def test_em_step_refuses_families_without_a_closed_form_update():
+    lobe = distributions.PowerCosineLobe.from_exponent(5.0)
+    with pytest.raises(ValueError, match="em_step supports .*got PowerCosineLobe"):
+        learn.em_step(lobe, jnp.zeros((4, 3)), jnp.ones(4), jnp.ones(4))

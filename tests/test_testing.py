@@ -540,3 +540,56 @@ def test_white_furnace_rejects_biased_and_dishonest_path_tracers(key):
     dishonest = lambda k: _scale_deviation(honest(k), 0.5)
     result = testing.white_furnace(dishonest, **FURNACE, key=key)
     assert not result and result.honesty_p_value < 1e-3 and result.bias_p_value > 0.01
+
+
+def _lambertian_furnace(scale=1.0):
+    """Direct emission 2.533 seen through a white Lambertian bounce, cosine-sampled, float32:
+    every contribution is 2.533 * scale up to float32 rounding (zero variance)."""
+    emission = 2.533 * scale
+    sampler = jaxmc.distributions.CosineHemisphere()
+
+    def render(key):
+        u = jax.random.uniform(key, (1 << 12, 2), jnp.float32)
+        x, density = jax.vmap(sampler.sample_and_pdf)(u)
+        brdf_cos = jnp.float32(emission / np.pi) * jnp.maximum(x[:, 2], jnp.float32(0.0))
+        return estimators.from_contributions(brdf_cos / density)
+
+    return render
+
+
+def test_zero_variance_float32_estimators_are_judged_against_rounding(key):
+    """A correct zero-variance float32 furnace passes (its mean rounds to 2.5329999923706055,
+    its error bars are ~1e-9, below the rounding of a float32 mean) in both checks; a bias of
+    1e-3 relative, far beyond the rounding, still fails."""
+    render = _lambertian_furnace()
+    single = render(key)
+    assert single.mean.dtype == jnp.float32
+    assert float(single.standard_error) < 1e-7 and float(single.mean) != 2.533
+    one = testing.unbiasedness(single, 2.533)
+    assert one, one.message
+    assert "rounding" in one.message and 0.0 < float(one.rounding) < 1e-5
+    replicated = testing.unbiasedness(render, 2.533, key=key)
+    assert replicated, replicated.message
+    furnace = testing.white_furnace(render, albedo=1.0, emission=2.533, max_depth=1, key=key)
+    assert furnace, furnace.message
+    biased = _lambertian_furnace(scale=1.0 + 1e-3)
+    assert not testing.unbiasedness(biased(key), 2.533)
+    result = testing.white_furnace(biased, albedo=1.0, emission=2.533, max_depth=1, key=key)
+    assert not result and result.bias_p_value < 1e-6
+    with pytest.raises(AssertionError, match="off the truth"):
+        result.check()
+
+
+def test_rounding_allowance_does_not_hide_a_spread_of_replicate_means(key):
+    """Replicates that each claim a zero error but disagree beyond rounding fail the honesty
+    test: the allowance covers rounding, not dishonest error bars."""
+    means = 2.533 + 1e-4 * jax.random.normal(key, (16,), jnp.float32)
+    stacked = estimators.Estimate(
+        mean=means,
+        standard_deviation=jnp.zeros(16, jnp.float32),
+        count=jnp.full(16, 4096.0, jnp.float32),
+        num_samples=jnp.full(16, 4096.0, jnp.float32),
+        num_invalid=jnp.zeros(16, jnp.float32),
+    )
+    result = testing.unbiasedness(stacked, float(jnp.mean(means)))
+    assert not result and "do not match" in result.message

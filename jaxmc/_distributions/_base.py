@@ -29,6 +29,16 @@ class AbstractDistribution(eqx.Module):
 
     One sample in, one sample out: batch with `jax.vmap`. Distributions with a cheap inverse
     also provide `inverse(x)`, mapping a sample back to the uniforms that produce it.
+
+    Sample shapes (one convention, tested for every public distribution): a distribution of
+    one real or integer variable by construction (`Exponential`, `InverseCDF`,
+    `PiecewiseConstant1D`, `Discrete`, `AliasTable`) returns a scalar, shape `()`, and its
+    `pdf` takes one; a distribution of a point returns `(k,)` with k its coordinates: `(d,)`
+    for the d-dimensional families `Normal` and `UniformBox` (also when d = 1: the shape never
+    depends on a value), `(2,)` for `PiecewiseConstant2D` and `UniformDisk`, `(2,)` or `(3,)`
+    for triangles and parallelograms, `(3,)` for directions. `Product` concatenates its
+    components' samples into `(k,)`; `Mixture` keeps its components' (common) shape. `u` is
+    always `(dimension,)`.
     """
 
     dimension: eqx.AbstractClassVar[int]

@@ -44,7 +44,9 @@ class PiecewiseConstant1D(AbstractDistribution):
     Inverse-CDF sampling: `u[0]` picks the bin through the cumulative sum and is reused,
     rescaled, as the position inside the bin, so the map is monotone and `inverse` is exact.
     Zero-valued bins never produce samples. `pdf`, `integral` and the samples are
-    differentiable in `values`, `low` and `high`.
+    differentiable in `values`, `low` and `high`. Support: [low, high] minus the zero bins; an
+    integrand nonzero in a zero bin is silently missed by importance sampling (check with
+    `jaxmc.testing.support_coverage`).
 
     Args:
         values: non-negative, finite, not-all-zero bin heights, shape `(n,)`.

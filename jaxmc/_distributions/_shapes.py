@@ -38,7 +38,9 @@ def _vertices(name: str, *points: ArrayOrSequence) -> tuple[Array, ...]:
 class UniformBox(AbstractDistribution):
     """Uniform on the axis-aligned box [low, high] in R^d (Lebesgue measure).
 
-    `u[i]` drives coordinate `i` linearly; `dimension` is d.
+    `u[i]` drives coordinate `i` linearly; `dimension` is d. Support: the box only; as an
+    importance-sampling proposal it must cover the integrand's support (check with
+    `jaxmc.testing.support_coverage`).
 
     Args:
         low: lower corner, shape `(d,)`, below `high` componentwise.
@@ -224,7 +226,9 @@ class UniformHemisphere(AbstractDistribution):
 class CosineHemisphere(AbstractDistribution):
     """Cosine-weighted direction about +z (solid angle measure, density cos(theta) / pi).
 
-    `u[0]` sets the polar angle, `u[1]` the azimuth.
+    `u[0]` sets the polar angle, `u[1]` the azimuth. Support: the upper hemisphere only (pdf 0
+    for z <= 0), so it cannot estimate a whole-sphere integrand (check with
+    `jaxmc.testing.support_coverage(f, CosineHemisphere(), "sphere")`).
     """
 
     dimension: ClassVar[int] = 2

@@ -13,6 +13,7 @@ from jaxtyping import Array
 
 from .._distributions._base import safe_log
 from ._families import (
+    LogitNormalMixture,
     PiecewiseGrid,
     TruncatedNormalMixture,
     VonMisesFisherMixture,
@@ -70,20 +71,33 @@ def _responsibilities(mixture, x: Array) -> Array:
 
 
 def em_step(mixture, x: Array, f_values: Array, sampling_pdf: Array, *, floor: float = 1e-3):
-    """One weighted EM step for a `TruncatedNormalMixture` or `VonMisesFisherMixture`.
+    """One weighted EM step for a `TruncatedNormalMixture`, `LogitNormalMixture` or
+    `VonMisesFisherMixture`.
 
     Maximises the weighted log-likelihood sum w log q (w = |f|/p, the forward-KL fit) in
     closed form given the responsibilities. For truncated normals the M step uses the
     untruncated moment formulas (exact when the scales are small against the distance to the
-    faces, a good pre-training otherwise); for vMF lobes kappa comes from Banerjee et al.'s
-    approximation r (3 - r^2) / (1 - r^2). A component that receives no weight keeps its
-    location and shape; weights are floored at `floor / K`. Shapes: x `(n, d)` or `(n, 3)`.
+    faces, a good pre-training otherwise); for logit-normals it is the exact Gaussian M step in
+    logit space, on y = logit(x) (the Jacobian dx/dy is common to f and p, so the weights
+    f/p are unchanged; scales are clipped to the family's bounds); for vMF lobes kappa comes
+    from Banerjee et al.'s approximation r (3 - r^2) / (1 - r^2). A component that receives no
+    weight keeps its location and shape; weights are floored at `floor / K`. Shapes: x `(n, d)`
+    or `(n, 3)`.
     """
+    if not isinstance(
+        mixture, TruncatedNormalMixture | LogitNormalMixture | VonMisesFisherMixture
+    ):  # before the responsibilities, which need a mixture's logits
+        raise ValueError(
+            "em_step supports TruncatedNormalMixture, LogitNormalMixture and "
+            f"VonMisesFisherMixture, got {type(mixture).__name__}."
+        )
     # A sample the survey density cannot produce (p <= 0) carries no weight.
     weight = jnp.where(
         sampling_pdf > 0, importance_weights(jnp.abs(f_values), safe_log(sampling_pdf)), 0
     )
     resp = _responsibilities(mixture, x) * weight[:, None]  # (n, K)
+    # A survey point outside the family's support has no responsibilities (0/0): no weight.
+    resp = jnp.where(jnp.isfinite(resp), resp, 0)
     mass = jnp.sum(resp, axis=0)  # (K,)
     has_mass = mass > jnp.finfo(mass.dtype).tiny * 1e6
     safe_mass = jnp.where(has_mass, mass, 1)
@@ -107,6 +121,18 @@ def em_step(mixture, x: Array, f_values: Array, sampling_pdf: Array, *, floor: f
         return TruncatedNormalMixture(
             logits, raw_loc, raw_scale, mixture.min_scale, mixture.max_scale
         )
+    if isinstance(mixture, LogitNormalMixture):
+        tiny = jnp.finfo(x.dtype).eps
+        y = _logit(jnp.clip(x, tiny, 1 - tiny))
+        mean = resp.T @ y / safe_mass[:, None]
+        var = jnp.maximum(resp.T @ (y * y) / safe_mass[:, None] - mean**2, 0)
+        raw_loc = jnp.where(has_mass[:, None], mean, mixture.raw_loc)
+        raw_scale = jnp.where(
+            has_mass[:, None],
+            _unbounded(jnp.sqrt(var), mixture.min_scale, mixture.max_scale),
+            mixture.raw_scale,
+        )
+        return LogitNormalMixture(logits, raw_loc, raw_scale, mixture.min_scale, mixture.max_scale)
     if isinstance(mixture, VonMisesFisherMixture):
         resultant = resp.T @ x  # (K, 3)
         length = jnp.linalg.norm(resultant, axis=-1)
@@ -122,10 +148,6 @@ def em_step(mixture, x: Array, f_values: Array, sampling_pdf: Array, *, floor: f
         return VonMisesFisherMixture(
             logits, raw_mean, raw_kappa, mixture.min_kappa, mixture.max_kappa
         )
-    raise ValueError(
-        f"em_step supports TruncatedNormalMixture and VonMisesFisherMixture, got "
-        f"{type(mixture).__name__}."
-    )
 
 
 def closed_form_update(family, x, f_values, sampling_pdf):

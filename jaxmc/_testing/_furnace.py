@@ -77,7 +77,9 @@ def white_furnace(
     roulette, a pdf off by a constant, an off-by-one depth, energy lost at grazing angles) shows
     up as a significant difference. The comparison is `unbiasedness`'s: a z-test with the
     renderer's own standard errors, pooled over `num_replicates` (default 32) independent keys,
-    plus the F-test that those standard errors are honest.
+    plus the F-test that those standard errors are honest. A zero-variance renderer (every path
+    gives the same radiance up to rounding, e.g. albedo 1 and cosine sampling in float32) is
+    judged against the rounding of its mean, as `unbiasedness` describes.
 
     Args:
         render: callable `key -> Estimate` (or an `Estimate` already computed).

@@ -14,6 +14,12 @@ from ._statistics import f_two_sided, sidak_adjusted, sidak_significance, studen
 # (16: ~0.9) at the default level.
 DEFAULT_REPLICATES = 32
 
+# A mean accumulated in a float dtype is known only to its rounding: a few ulps of its
+# magnitude per level of a (pairwise) summation of `count` terms. An estimator whose reported
+# standard error is below that (zero variance up to rounding, e.g. a Lambertian furnace with
+# cosine sampling in float32) is judged against the rounding, not against its error bar.
+ROUNDING_ULPS = 2.0
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class UnbiasednessResult(CheckResult):
@@ -45,6 +51,7 @@ class UnbiasednessResult(CheckResult):
             replicate).
         honesty_degrees_of_freedom: (num_replicates - 1, sum of (count_i - 1)).
         num_invalid: invalid contributions reported by the estimates (any makes it fail).
+        rounding: the per-channel rounding allowance of the mean (see `unbiasedness`).
     """
 
     statistic: float
@@ -63,6 +70,7 @@ class UnbiasednessResult(CheckResult):
     honesty_p_value: float
     honesty_degrees_of_freedom: tuple[float, float]
     num_invalid: float
+    rounding: np.ndarray
 
 
 def _run_replicates(estimator: Callable, key, num_replicates: int, jit: bool) -> Estimate:
@@ -80,14 +88,18 @@ def _run_replicates(estimator: Callable, key, num_replicates: int, jit: bool) ->
 
 
 def _as_float64(estimate: Estimate):
-    """(mean, standard deviation, count, invalid) with a leading replicate axis, float64."""
+    """(mean, standard deviation, count, invalid, eps of the mean's dtype) with a leading
+    replicate axis, float64."""
     count = np.asarray(estimate.count, np.float64)
     if count.ndim > 1:
         raise ValueError(
             f"Estimate.count must be a scalar or (num_replicates,), got {count.shape}."
         )
     leading = count.ndim
-    mean = np.asarray(estimate.mean, np.float64)
+    accumulated = np.asarray(estimate.mean)
+    floating = np.issubdtype(accumulated.dtype, np.floating)
+    eps = float(np.finfo(accumulated.dtype if floating else np.float64).eps)
+    mean = accumulated.astype(np.float64)
     deviation = np.asarray(estimate.standard_deviation, np.float64)
     if leading == 0:
         mean, deviation, count = mean[None], deviation[None], count[None]
@@ -97,7 +109,7 @@ def _as_float64(estimate: Estimate):
             f"count {count.shape}."
         )
     invalid = float(np.sum(np.asarray(estimate.num_invalid, np.float64)))
-    return mean, deviation, count, invalid
+    return mean, deviation, count, invalid, eps
 
 
 def _format(values, worst: int) -> str:
@@ -122,7 +134,7 @@ def _unbiasedness(
     else:
         raise ValueError(f"expected an Estimate or a callable key -> Estimate, got {estimator!r}.")
 
-    means, deviations, counts, num_invalid = _as_float64(estimate)
+    means, deviations, counts, num_invalid, eps = _as_float64(estimate)
     replicates = means.shape[0]
     channels = means.shape[1:]
     try:
@@ -156,6 +168,21 @@ def _unbiasedness(
             variance > 0, variance**2 / np.sum(parts**2 / np.maximum(n - 1.0, 1.0), axis=0), np.inf
         )
         difference = mean - truth
+        # Rounding of each replicate's mean (and of the truth in that dtype); where the
+        # reported error is below it, only a difference beyond the rounding counts.
+        rounding = np.max(
+            ROUNDING_ULPS
+            * eps
+            * np.maximum(np.abs(means), np.abs(truth))
+            * np.maximum(1.0, np.log2(np.maximum(n, 1.0))),
+            axis=0,
+        )
+        at_rounding = standard_error <= rounding
+        difference = np.where(
+            at_rounding,
+            np.sign(difference) * np.maximum(np.abs(difference) - rounding, 0.0) + 0.0,
+            difference,
+        )
         z = np.where(
             standard_error > 0,
             difference / standard_error,
@@ -173,6 +200,11 @@ def _unbiasedness(
         f"mean {_format(mean, worst)} ± {np.ravel(standard_error)[worst]:.3g} vs truth "
         f"{np.ravel(truth)[worst]:.6g}: z = {np.ravel(z)[worst]:.3g}, p = {bias_p_value:.3g}"
     ]
+    if np.any(at_rounding):
+        parts_text.append(
+            f"{int(np.sum(at_rounding))} channel(s) with errors below the rounding of the mean "
+            f"(±{float(np.max(rounding)):.2g}) judged against that rounding"
+        )
 
     honesty_statistic = honesty_p_value = float("nan")
     honesty_dof = (float("nan"), float("nan"))
@@ -189,6 +221,12 @@ def _unbiasedness(
             within = np.sum((n - 1.0) * deviations**2, axis=0) / within_dof
             ratio = np.where(within > 0, between / within, np.where(between > 0, np.inf, 1.0))
         channel_honesty = f_two_sided(ratio, *honesty_dof)
+        # Error bars at the rounding level cannot be tested by their spread (the replicate
+        # means differ by rounding alone): there they pass when the means agree to rounding.
+        spread = np.max(np.abs(means - mean), axis=0)
+        channel_honesty = np.where(
+            at_rounding, np.where(spread <= rounding, 1.0, 0.0), channel_honesty
+        )
         worst_honesty = int(np.argmin(np.ravel(channel_honesty)))
         honesty_statistic = float(np.ravel(ratio)[worst_honesty])
         honesty_p_value = sidak_adjusted(float(np.min(channel_honesty)), num_channels)
@@ -229,6 +267,7 @@ def _unbiasedness(
         honesty_p_value=honesty_p_value,
         honesty_degrees_of_freedom=honesty_dof,
         num_invalid=num_invalid,
+        rounding=np.asarray(rounding),
     )
 
 
@@ -266,6 +305,14 @@ def unbiasedness(
     error bars fails with probability `significance` (asymptotically: the tests assume means
     close to normal, i.e. enough contributions of finite variance). Pass `num_tests` for a
     family of calls (Šidák). Invalid contributions (`Estimate.num_invalid > 0`) fail at once.
+
+    Rounding: a mean accumulated in float32 is known to a few ulps only. Per channel the
+    allowance is `2 eps |mean| max(1, log2(count))` (eps of the estimate's dtype, the larger of
+    |mean| and |truth|, the largest over replicates). Where the reported standard error is below
+    it (a zero-variance estimator up to rounding), the z-test counts only the part of
+    |mean - truth| beyond the allowance, and the error bars pass the honesty test when every
+    replicate mean lies within the allowance of the pooled mean. Elsewhere the tests are as
+    above. A bias larger than the allowance (e.g. 1e-3 relative in float32) still fails.
 
     Args:
         estimator: an `Estimate` (channels `(*channels)`, or stacked `(R, *channels)` with
