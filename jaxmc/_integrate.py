@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import inspect
@@ -27,6 +28,7 @@ from ._estimators._estimate import (
     Estimate,
     _combine,
     _power_of_two_scale,
+    _require_valid,
     combine,
     empty_estimate,
     from_contributions,
@@ -83,15 +85,16 @@ def _merge(accumulator: _Accumulator, chunk: Estimate) -> _Accumulator:
 
 def integrate(
     integrand: Callable[[Any], Array] | Contribution,
-    num_samples: int,
+    # Integer-like counts (NumPy integers too) are accepted: `operator.index`.
+    num_samples: int | np.integer,
     *,
     # Not `PRNGKeyArray`: `check_key` says how to make a key; a type-check error would not.
     key: Any,
-    dimension: int | None = None,
+    dimension: int | np.integer | None = None,
     distribution: Any = None,
     points: Callable | None = None,
-    num_replicates: int | None = None,
-    chunk_size: int | None = None,
+    num_replicates: int | np.integer | None = None,
+    chunk_size: int | np.integer | None = None,
     atol: float = 0.0,
     rtol: float = 0.0,
     min_samples: int | None = None,
@@ -149,10 +152,17 @@ def integrate(
         rtol: relative stopping tolerance on the standard error, times |mean| (0: none).
         min_samples: contributions per replicate before the tolerance may stop the stream
             (default: one chunk).
-        checks: opt-in run-time checks (`equinox.error_if`, raised as a `RuntimeError`): `u`
+        checks: opt-in checks, off by default (the unchecked stream counts bad contributions
+            in `num_invalid`). Before the run, a `ValueError` when a plain integrand reads
+            `u[k]` at a static index past `dimension` (JAX would clamp it; found in the
+            integrand's jaxpr). While it runs (`equinox.error_if`, a `RuntimeError`): `u`
             outside [0, 1)^d or not finite (`jaxmc.estimators.checked`) and, with a
-            `distribution`, a negative, NaN or infinite pdf. Off by default: the unchecked
-            stream counts bad contributions in `num_invalid` instead.
+            `distribution`, a negative, NaN or infinite pdf. After it, `Estimate.require_valid`:
+            a `ValueError` with the count when any contribution was invalid (NaN/inf, or a pdf
+            <= 0 where the integrand is not 0). Under an outer `jit`/`vmap`/`grad` that count
+            is traced, so that last check is an `equinox.error_if` raised as a `RuntimeError`
+            when the program runs, without the count. The compiled stream of `checks=True` is
+            a separate program; `checks=False` adds nothing.
         mesh: devices to split the stream over: None (default: the default device), `"all"`
             (`jax.devices()`: every local device, or every device of every process after
             `jax.distributed.initialize`), `"local"`, a sequence of devices, or a
@@ -176,13 +186,20 @@ def integrate(
         if isinstance(integrand, Contribution):
             raise ValueError("pass either a Contribution or an integrand with a distribution")
         _check_distribution(distribution)
-        if dimension is not None and dimension != distribution.dimension:
+        if dimension is not None and _positive_index("dimension", dimension) != (
+            distribution.dimension
+        ):
             raise ValueError(
                 f"dimension={dimension} disagrees with the distribution's {distribution.dimension}"
             )
         contribution = importance_sampling(integrand, distribution, checks=checks)
     else:
-        contribution = as_contribution(integrand, dimension)
+        contribution = as_contribution(
+            integrand, None if dimension is None else _positive_index("dimension", dimension)
+        )
+        if checks:
+            with _noting_trace(integrand, contribution, None):
+                _check_reads_of_u(contribution)
     if checks:
         contribution = checked_contribution(contribution)
     if points is not None and not callable(points):
@@ -196,12 +213,10 @@ def integrate(
     replicates = (
         (1 if independent else DEFAULT_REPLICATES) if num_replicates is None else num_replicates
     )
-    checked = [("num_samples", num_samples), ("num_replicates", replicates)]
+    num_samples = _positive_index("num_samples", num_samples)
+    replicates = _positive_index("num_replicates", replicates)
     if chunk_size is not None:
-        checked.append(("chunk_size", chunk_size))
-    for name, value in checked:
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ValueError(f"{name} must be a positive int, got {value!r}")
+        chunk_size = _positive_index("chunk_size", chunk_size)
     if not independent and replicates < 2:
         raise ValueError(
             "error bars for non-independent points come from replicates: num_replicates >= 2"
@@ -238,9 +253,10 @@ def integrate(
     # The integrand is traced once, here; the program below evaluates its jaxpr with the
     # constants it captured (and its floating-point literals) as arguments, so that a loop that
     # builds a new closure per parameter value lowers to the same program every time.
-    function, constants, output, structure, forward_structure = hoist_constants(
-        contribution, jax.ShapeDtypeStruct((contribution.dimension,), _default_float())
-    )
+    with _noting_trace(integrand, contribution, distribution):
+        function, constants, output, structure, forward_structure = hoist_constants(
+            contribution, jax.ShapeDtypeStruct((contribution.dimension,), _default_float())
+        )
     if not _any_tracer((key, constants)):
         # Nothing of this call can be differentiated, so `custom_jvp` rules do not matter.
         structure = forward_structure
@@ -280,7 +296,177 @@ def integrate(
     with warnings.catch_warnings():
         # Warned above, with the numbers a user chose; the point set would repeat it per chunk.
         warnings.filterwarnings("ignore", message="The balance properties of Sobol")
-        return program(key, constants)
+        result = program(key, constants)
+    if checks:
+        # After the program, on its count: nothing per sample, and no change to the program.
+        result = _require_valid(result, "jaxmc.integrate(checks=True)")
+    return result
+
+
+def _positive_index(name: str, value) -> int:
+    """A positive integer-like value (`operator.index`: NumPy integers too) as a Python int."""
+    from ._points._common import as_index
+
+    try:
+        index = as_index(name, value)
+    except ValueError:
+        raise ValueError(f"{name} must be a positive int, got {value!r}") from None
+    if index < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    return index
+
+
+@contextlib.contextmanager
+def _noting_trace(integrand, contribution: Contribution, distribution):
+    """Adds `_trace_note` to an exception raised while the integrand is traced."""
+    try:
+        yield
+    except Exception as error:
+        # JAX's message ("Too many indices", "dot_general requires contracting dimensions")
+        # names neither the integrand nor what integrate gives it.
+        error.add_note(_trace_note(integrand, contribution, distribution))
+        raise
+
+
+def _trace_note(integrand, contribution: Contribution, distribution) -> str:
+    """What `integrate` calls the integrand with and what it expects back (for a failed trace)."""
+    d = contribution.dimension
+    returns = (
+        "It must return a floating-point scalar, or an array of one fixed shape (the channels), "
+        "for that one point."
+    )
+    if distribution is not None:
+        return (
+            "jaxmc.integrate traced the integrand at one sample x of "
+            f"{type(distribution).__name__} (x, pdf = sample_and_pdf(u) for one u of shape "
+            f"({d},)); it is vmapped over the "
+            f"samples for you, so it must not index a batch (x[:, 0]). {returns}"
+        )
+    what = "the Contribution" if isinstance(integrand, Contribution) else "the integrand"
+    return (
+        f"jaxmc.integrate traced {what} at one point u, a float array of shape ({d},) "
+        f"(dimension={d}); it is vmapped over the points for you, so it must not index a batch "
+        f"(u[:, 0] -> use u[0]). {returns}"
+    )
+
+
+# Index arithmetic of at most this many elements is evaluated while scanning a jaxpr.
+_SMALL_VALUE = 64
+_FOLDED = frozenset(
+    "add sub mul neg lt le gt ge eq ne select_n convert_element_type broadcast_in_dim reshape "
+    "squeeze concatenate clamp max min rem div and or not abs sign expand_dims iota".split()
+)
+# Calls whose sub-jaxpr runs exactly once on the call's inputs: known values pass into them.
+_CALLS = frozenset("pjit jit closed_call core_call remat checkpoint custom_jvp_call".split())
+# Ops whose output is u itself, seen again.
+_ALIASES = frozenset("convert_element_type copy copy_p optimization_barrier".split())
+
+
+def _check_reads_of_u(contribution: Contribution) -> None:
+    """`ValueError` when `contribution` reads its `u` at a static index outside [0, dimension).
+
+    JAX clamps such an index (`u[5]` of a `(2,)` array is `u[1]`), so the estimate would be of
+    another integral. Found from the jaxpr (one trace, no evaluation of the integrand): the
+    start of every `dynamic_slice` and the indices of every `gather` of `u` whose values follow
+    from constants. Reads through a computed alias of `u`, loops or data-dependent indices are
+    not seen; slices such as `u[:5]` are cut to the array by NumPy semantics and not seen either.
+    """
+    dimension = contribution.dimension
+    closed = jax.make_jaxpr(contribution)(jax.ShapeDtypeStruct((dimension,), _default_float()))
+    known = {
+        var: value
+        for var, value in zip(closed.jaxpr.constvars, closed.consts)
+        if not isinstance(value, jax.core.Tracer) and np.size(value) <= _SMALL_VALUE
+    }
+    reads: list[int] = []
+    # Evaluated as constants even under an outer `jit`, whose trace would otherwise take them.
+    with jax.ensure_compile_time_eval():
+        _scan_reads(closed.jaxpr, known, {closed.jaxpr.invars[0]}, dimension, reads)
+    if not reads:
+        return
+    wanted = sorted(set(reads))
+    needed = max(index + 1 if index >= 0 else -index for index in wanted)
+    shown = ", ".join(f"u[{index}]" for index in wanted[:5])
+    raise ValueError(
+        f"jaxmc.integrate(checks=True): the integrand reads {shown}, but dimension={dimension} "
+        f"gives it u of shape ({dimension},) (JAX clamps out-of-range indices, so it would "
+        f"silently read another coordinate): it should have been dimension={needed}"
+    )
+
+
+def _scan_reads(jaxpr, known: dict, aliases: set, dimension: int, reads: list) -> None:
+    """Append to `reads` the out-of-range indices of `u` (any var in `aliases`) in `jaxpr`."""
+    from jax.extend import core as jax_core
+
+    def value(var):
+        if isinstance(var, jax_core.Literal):
+            return np.asarray(var.val)
+        return known.get(var)
+
+    def out_of_range(starts, size: int) -> None:
+        # Indices arrive wrapped once (jnp adds `dimension` to a negative one).
+        for start in np.asarray(starts).reshape(-1).tolist():
+            if start < 0:
+                reads.append(int(start) - dimension)
+            elif start + size > dimension:
+                reads.append(int(start) + size - 1)
+
+    for eqn in jaxpr.eqns:
+        name = eqn.primitive.name
+        operand = eqn.invars[0] if eqn.invars else None
+        is_u = (
+            operand is not None
+            and not isinstance(operand, jax_core.Literal)
+            and (operand in aliases)
+        )
+        if is_u and name == "dynamic_slice" and len(eqn.invars) >= 2:
+            start = value(eqn.invars[1])
+            if start is not None:
+                out_of_range(start, eqn.params["slice_sizes"][0])
+        elif is_u and name == "gather":
+            indices = value(eqn.invars[1])
+            numbers = eqn.params["dimension_numbers"]
+            if indices is not None and tuple(numbers.start_index_map) == (0,):
+                out_of_range(indices, eqn.params["slice_sizes"][0])
+        if is_u and name in _ALIASES and eqn.outvars[0].aval.shape == (dimension,):
+            aliases.add(eqn.outvars[0])
+        subs = [
+            p for p in eqn.params.values() if isinstance(p, (jax_core.ClosedJaxpr, jax_core.Jaxpr))
+        ]
+        for sub in subs:
+            inner = sub.jaxpr if isinstance(sub, jax_core.ClosedJaxpr) else sub
+            if len(inner.invars) != len(eqn.invars):
+                continue
+            inner_known, inner_aliases = {}, set()
+            for outer, var in zip(eqn.invars, inner.invars):
+                if not isinstance(outer, jax_core.Literal) and outer in aliases:
+                    inner_aliases.add(var)
+                # Only a call runs its body once on these inputs (a loop's carry changes).
+                if name in _CALLS and value(outer) is not None:
+                    inner_known[var] = value(outer)
+            if isinstance(sub, jax_core.ClosedJaxpr):
+                for var, constant in zip(inner.constvars, sub.consts):
+                    if not isinstance(constant, jax.core.Tracer):
+                        inner_known[var] = np.asarray(constant)
+            if inner_aliases or name in _CALLS:
+                _scan_reads(inner, inner_known, inner_aliases, dimension, reads)
+            if name in _CALLS:
+                # Known results of the call (an index computed in a nested `jit`) flow out.
+                for outer, var in zip(eqn.outvars, inner.outvars):
+                    if isinstance(var, jax_core.Literal):
+                        known[outer] = np.asarray(var.val)
+                    elif var in inner_known:
+                        known[outer] = inner_known[var]
+        if (
+            name in _FOLDED
+            and not subs
+            and all(value(v) is not None for v in eqn.invars)
+            and all(np.prod(v.aval.shape) <= _SMALL_VALUE for v in eqn.outvars)
+        ):
+            outputs = eqn.primitive.bind(*(value(v) for v in eqn.invars), **eqn.params)
+            outputs = outputs if eqn.primitive.multiple_results else [outputs]
+            for var, output in zip(eqn.outvars, outputs):
+                known[var] = np.asarray(output)
 
 
 # Jitted `integrate` programs by structure: see `jaxmc._compile.ProgramCache`.

@@ -12,6 +12,7 @@ must still name the parameter and the expected type.
 
 import contextlib
 import functools
+import operator
 import re
 import warnings
 from typing import ClassVar
@@ -592,3 +593,284 @@ def test_partial_point_sets_still_accepted(key):
     shifted = functools.partial(points.sobol, scramble="shift")
     result = jaxmc.integrate(_linear, 2**12, key=key, dimension=1, points=shifted, checks=True)
     assert abs(float(result.mean) - 0.5) < 5 * float(result.standard_error) + 1e-6
+
+
+# ---------------------------------------------------------------------------------------------
+# Issue 17, part A: `checks=True` means what it says, `require_valid`, reads past `dimension`,
+# integer-like counts, notes on failed traces, a forgotten key, printing of estimates.
+
+
+def _nan_below_half(u):
+    return jnp.where(u[0] < 0.5, jnp.asarray(jnp.nan, u.dtype), u[0])
+
+
+def test_integrate_checks_raise_on_invalid_contributions_with_the_count(key):
+    unchecked = jaxmc.integrate(_nan_below_half, 2**12, key=key, dimension=1)
+    count = int(unchecked.num_invalid)
+    assert 0 < count < 2**12
+    with _raises(ValueError, f"{count} invalid contributions", "jnp.where", "checks=True"):
+        jaxmc.integrate(_nan_below_half, 2**12, key=key, dimension=1, checks=True)
+    # With QMC replicates the count is summed over every replicate.
+    with _raises(ValueError, "invalid contributions"):
+        jaxmc.integrate(
+            _nan_below_half, 2**12, key=key, dimension=1, points=points.sobol, checks=True
+        )
+    # Good input: the same estimate as the unchecked default.
+    good = jaxmc.integrate(_linear, 2**12, key=key, dimension=1, checks=True)
+    np.testing.assert_array_equal(
+        good.mean, jaxmc.integrate(_linear, 2**12, key=key, dimension=1).mean
+    )
+
+
+def test_integrate_checks_raise_on_zero_pdf_where_the_integrand_is_not_zero(key):
+    class _HalfZeroPdf(distributions.AbstractDistribution):
+        """Uniform samples on [0, 1) that claim pdf 0 on [1/2, 1): biased wherever f != 0."""
+
+        dimension: ClassVar[int] = 1
+        measure: ClassVar[str] = "lebesgue"
+
+        def sample(self, u):
+            return u
+
+        def pdf(self, x):
+            return jnp.where(x[0] < 0.5, jnp.ones((), x.dtype), jnp.zeros((), x.dtype))
+
+    f = lambda x: x[0] + 1.0  # noqa: E731
+    unchecked = jaxmc.integrate(f, 2**12, key=key, distribution=_HalfZeroPdf())
+    count = int(unchecked.num_invalid)
+    assert count > 0
+    with _raises(ValueError, f"{count} invalid contributions", "pdf"):
+        jaxmc.integrate(f, 2**12, key=key, distribution=_HalfZeroPdf(), checks=True)
+
+
+def test_integrate_checks_under_jit_and_vmap_raise_when_the_program_runs(key):
+    # Under `jit` the count is a tracer: the check is an `eqx.error_if` on it, a RuntimeError
+    # at run time (without the count), and the unchecked program keeps the count.
+    run = jax.jit(
+        lambda k: jaxmc.integrate(_nan_below_half, 2**12, key=k, dimension=1, checks=True).mean
+    )
+    with pytest.raises(RuntimeError, match="some contributions are invalid"):
+        jax.block_until_ready(run(key))
+    counted = jax.jit(lambda k: jaxmc.integrate(_nan_below_half, 2**12, key=k, dimension=1))(key)
+    assert float(counted.num_invalid) > 0
+    good = jax.jit(lambda k: jaxmc.integrate(_linear, 2**12, key=k, dimension=1, checks=True).mean)(
+        key
+    )
+    assert abs(float(good) - 0.5) < 0.05
+
+    def at(threshold):
+        integrand = lambda u: jnp.where(u[0] < threshold, jnp.nan, u[0])  # noqa: E731
+        return jaxmc.integrate(integrand, 2**10, key=key, dimension=1, checks=True).mean
+
+    np.testing.assert_allclose(jax.vmap(at)(jnp.array([0.0, -1.0])), 0.5, atol=0.05)
+    with pytest.raises(RuntimeError, match="some contributions are invalid"):
+        jax.block_until_ready(jax.vmap(at)(jnp.array([0.0, 0.5])))
+
+
+def test_checks_true_and_false_do_not_share_a_program(key):
+    # Either order: a cached unchecked program must not serve a checked call, nor the reverse.
+    bad = _constant_points(1.5)
+    for order in ((False, True), (True, False)):
+        for checks in order:
+            run = functools.partial(
+                jaxmc.integrate, _linear, 2**10, key=key, dimension=1, points=bad, checks=checks
+            )
+            if checks:
+                with pytest.raises(RuntimeError, match="outside"):
+                    jax.block_until_ready(run())
+            else:
+                assert float(run().mean) == 1.5
+
+
+def test_require_valid(key):
+    good = jaxmc.integrate(_linear, 2**10, key=key, dimension=1)
+    assert good.require_valid() is good
+    bad = jaxmc.integrate(_nan_below_half, 2**10, key=key, dimension=1)
+    count = int(bad.num_invalid)
+    with _raises(ValueError, "Estimate.require_valid()", f"{count} invalid contributions"):
+        bad.require_valid()
+    # Batched (vmap): the total count (3 + 5 of the 8 points) and how many estimates have any.
+    batch = jax.vmap(
+        lambda t: est.estimate(
+            est.as_contribution(lambda u: jnp.where(u[0] < t, jnp.nan, u[0]), 1),
+            jnp.linspace(0.0, 0.99, 8)[:, None],
+        )
+    )(jnp.array([0.0, 0.3, 0.6]))
+    with _raises(ValueError, "8 invalid contributions", "in 2 of the 3 estimates", "(3,)"):
+        batch.require_valid()
+    # Traced: a run-time check, raised when the program runs.
+    with pytest.raises(RuntimeError, match="some contributions are invalid"):
+        jax.block_until_ready(jax.jit(lambda e: e.require_valid().mean)(bad))
+    np.testing.assert_array_equal(jax.jit(lambda e: e.require_valid().mean)(good), good.mean)
+
+
+@pytest.mark.parametrize(
+    "integrand, read, needed",
+    [
+        (lambda u: u[0] + u[5], "u[5]", 6),
+        (lambda u: u[-3], "u[-3]", 3),
+        (lambda u: jnp.sum(u[jnp.array([0, 4])]), "u[4]", 5),
+        (lambda u: jax.jit(lambda v: v[2])(u), "u[2]", 3),
+        (lambda u: jnp.take(u, 2), "u[2]", 3),
+    ],
+    ids=["static", "negative", "index-array", "nested-jit", "take"],
+)
+def test_integrate_checks_catch_reads_past_dimension(key, integrand, read, needed):
+    # Unchecked, JAX clamps the index: a valid-looking estimate of another integral.
+    jaxmc.integrate(integrand, 2**10, key=key, dimension=2)
+    with _raises(ValueError, read, "dimension=2", f"should have been dimension={needed}"):
+        jaxmc.integrate(integrand, 2**10, key=key, dimension=2, checks=True)
+    # Found from the jaxpr at trace time, so also under an outer `jit`.
+    with _raises(ValueError, f"should have been dimension={needed}"):
+        jax.jit(lambda k: jaxmc.integrate(integrand, 2**10, key=k, dimension=2, checks=True).mean)(
+            key
+        )
+
+
+def test_integrate_checks_accept_reads_inside_dimension(key):
+    def integrand(u):
+        last = u[-1] + u[jnp.array([0, 1])].sum() + jnp.take(u, 1)
+        # A data-dependent index is not a static read: not reported.
+        return last + u[(u[0] * 2).astype(jnp.int32)]
+
+    result = jaxmc.integrate(integrand, 2**10, key=key, dimension=2, checks=True)
+    assert float(result.num_invalid) == 0
+
+
+@pytest.mark.parametrize("kind", [np.int64, np.int32, np.uint16, operator.index])
+def test_integer_like_counts_are_accepted(key, kind):
+    reference = jaxmc.integrate(_linear, 1024, key=key, dimension=1)
+    result = jaxmc.integrate(_linear, kind(1024), key=key, dimension=kind(1), chunk_size=kind(1024))
+    np.testing.assert_array_equal(result.mean, reference.mean)
+    sobol = jaxmc.integrate(
+        _linear,
+        kind(1024),
+        key=key,
+        dimension=kind(1),
+        points=points.sobol,
+        num_replicates=kind(8),
+    )
+    assert float(sobol.count) == 8
+    assert est.as_contribution(_linear, kind(2)).dimension == 2
+    assert type(est.as_contribution(_linear, kind(2)).dimension) is int
+    for name, (function, options) in POINT_SETS.items():
+        assert function(key, kind(4), kind(2), **options).shape == (4, 2), name
+
+
+@pytest.mark.parametrize("bad", [True, 2.5, 2.0, 0, -3, np.float64(2.0)])
+def test_non_integer_counts_are_still_rejected(key, bad):
+    with _raises(CLEAR_ERRORS, "num_samples"):
+        jaxmc.integrate(_linear, bad, key=key, dimension=1)
+    with _raises(CLEAR_ERRORS, "dimension"):
+        jaxmc.integrate(_linear, 1024, key=key, dimension=bad)
+    with _raises(CLEAR_ERRORS, "dimension"):
+        est.as_contribution(_linear, bad)
+    if bad not in (0,):  # zero points is a documented empty result
+        with _raises(CLEAR_ERRORS, "num_points"):
+            points.independent(key, bad, 2)
+
+
+@pytest.mark.parametrize(
+    "integrand, jax_message",
+    [
+        (lambda u: u[:, 0], "Too many indices"),
+        (lambda u: jnp.ones((3, 4)) @ u, "dot_general"),
+    ],
+    ids=["batch-indexing", "wrong-inner-shape"],
+)
+@pytest.mark.parametrize("checks", [False, True])
+def test_failed_trace_says_what_the_integrand_receives(key, integrand, jax_message, checks):
+    with pytest.raises(Exception) as info:
+        jaxmc.integrate(integrand, 2**10, key=key, dimension=2, checks=checks)
+    assert jax_message in str(info.value)
+    note = "\n".join(getattr(info.value, "__notes__", []))
+    for fragment in ("one point u", "shape (2,)", "vmapped", "u[:, 0]", "scalar"):
+        assert fragment in note, (fragment, note)
+
+
+def test_failed_trace_with_a_distribution_names_the_sample(key):
+    with pytest.raises(IndexError) as info:
+        jaxmc.integrate(
+            lambda x: x[:, 2], 2**10, key=key, distribution=distributions.CosineHemisphere()
+        )
+    note = "\n".join(getattr(info.value, "__notes__", []))
+    assert "CosineHemisphere" in note and "one sample x" in note and "vmapped" in note
+
+
+@pytest.mark.parametrize("name", sorted(POINT_SETS))
+def test_point_set_without_a_key_says_so(name):
+    function, options = POINT_SETS[name]
+    with _raises(TypeError, "first argument must be a typed key jax.random.key(seed)", "int 16"):
+        function(16, 2, **options)
+    # Other binding errors, with a key, are Python's own.
+    with pytest.raises(TypeError, match="dimension"):
+        function(jax.random.key(0), 16, **options)
+
+
+def test_sobol_estimate_prints_the_digits_its_error_supports(key):
+    result = jaxmc.integrate(
+        lambda u: u[0] + u[1], 2**16, key=key, dimension=2, points=points.sobol
+    )
+    error = float(result.standard_error)
+    assert 1e-8 < error < 1e-5
+    text = str(result)
+    mean_text = text.split(" ± ")[0]
+    # Down to the error's second significant digit: 1.0000003 ± 6.4e-07 has 7 decimals or more.
+    decimals = len(mean_text.split(".")[1])
+    assert decimals == 1 - int(np.floor(np.log10(error))), text
+    assert f"{result:g}" == text
+    assert f"{result:.3f}".startswith("1.000 ± ")  # an explicit precision is the caller's
+    # Trailing zeros stay (they are digits the error supports), and no bare "12346." appears.
+    assert str(_fixed_estimate(1.0, 3.9e-7)).startswith("1.00000000 ± 3.9e-07")
+    assert str(_fixed_estimate(12345.6, 12.0)).startswith("12346 ± 12 ")
+    assert str(_fixed_estimate(0.5, 0.009)).startswith("0.5000 ± 0.0090")
+    assert str(_fixed_estimate(2.533, 0.0)).startswith("2.533 ± 0")
+
+
+def _fixed_estimate(mean, error, count=100.0):
+    value = jnp.asarray(mean, jnp.float32)
+    return est.Estimate(
+        value,
+        jnp.asarray(error * np.sqrt(count), jnp.float32),
+        jnp.asarray(count),
+        jnp.asarray(count),
+        jnp.asarray(0.0),
+    )
+
+
+def test_batched_estimates_print(key):
+    batch = jax.vmap(lambda a: jaxmc.integrate(lambda u: a * u[0], 2**10, key=key, dimension=1))(
+        jnp.arange(6.0)
+    )
+    text = str(batch)
+    assert re.match(r"Estimate batch of shape \(6,\): 0 ± 0, 0\.\d{4} ± 0\.00\d\d, ", text), text
+    assert text.count(" ± ") == 4 and "..." in text and "n=1024 each" in text
+    assert re.match(r"Estimate batch of shape \(6,\): 0\.00 ± 0, 0\.\d\d ± ", f"{batch:.2f}")
+    rgb = jax.vmap(lambda a: jaxmc.integrate(lambda u: a * u, 2**10, key=key, dimension=3))(
+        jnp.arange(2.0)
+    )
+    assert str(rgb).startswith("Estimate batch of shape (2,): [0 ± 0, 0 ± 0, 0 ± 0], [0.")
+    bad = jax.vmap(
+        lambda t: jaxmc.integrate(
+            lambda u: jnp.where(u[0] < t, jnp.nan, u[0]), 2**10, key=key, dimension=1
+        )
+    )(jnp.array([0.0, 0.5]))
+    assert "invalid contributions in all" in str(bad)
+    # Inside `jit` an estimate is traced: it prints its shape instead of failing.
+    printed = []
+    jax.jit(lambda e: printed.append(str(e)) or e.mean)(batch)
+    assert printed == ["Estimate(traced: mean float32[6])"]
+
+
+def test_batched_estimates_with_channels_have_per_estimate_errors(key):
+    # count has the batch shape (2,), the mean (2, 3): the batch axis must not meet the channels.
+    rgb = jax.vmap(lambda a: jaxmc.integrate(lambda u: a * u, 2**10, key=key, dimension=3))(
+        jnp.array([1.0, 2.0])
+    )
+    one = jaxmc.integrate(lambda u: 2.0 * u, 2**10, key=key, dimension=3)
+    np.testing.assert_allclose(rgb.standard_error[1], one.standard_error, rtol=1e-5)
+    low, high = rgb.confidence_interval()
+    one_low, one_high = one.confidence_interval()
+    assert low.shape == (2, 3)
+    np.testing.assert_allclose(low[1], one_low, rtol=1e-5)
+    np.testing.assert_allclose(high[1], one_high, rtol=1e-5)

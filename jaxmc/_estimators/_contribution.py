@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array
 
 from ._estimate import Estimate, from_contributions, from_replicates
@@ -29,13 +31,24 @@ class Contribution(eqx.Module):
     """
 
     function: Callable[[Array], Array]
-    dimension: int = eqx.field(static=True)
-    evaluations: int = eqx.field(static=True, default=1)
+    # NumPy and other integer-like counts become Python ints; the rest is left for the check.
+    dimension: int = eqx.field(static=True, converter=lambda value: _index_or_same(value))
+    evaluations: int = eqx.field(
+        static=True, default=1, converter=lambda value: _index_or_same(value)
+    )
 
     def __check_init__(self):
-        if not isinstance(self.dimension, int) or self.dimension < 1:
+        if (
+            not isinstance(self.dimension, int)
+            or isinstance(self.dimension, bool)
+            or self.dimension < 1
+        ):
             raise ValueError(f"dimension must be a positive int, got {self.dimension!r}")
-        if not isinstance(self.evaluations, int) or self.evaluations < 1:
+        if (
+            not isinstance(self.evaluations, int)
+            or isinstance(self.evaluations, bool)
+            or self.evaluations < 1
+        ):
             raise ValueError(f"evaluations must be a positive int, got {self.evaluations!r}")
 
     # A plain `Array`: the check below names the expected shape, a type-check error would not.
@@ -50,11 +63,24 @@ class Contribution(eqx.Module):
         return jnp.asarray(self.function(u))
 
 
-def as_contribution(integrand: Any, dimension: int | None = None) -> Contribution:
+def _index_or_same(value):
+    """`operator.index(value)` for integer-like values except bool, else `value` unchanged."""
+    if isinstance(value, bool) or not hasattr(type(value), "__index__"):
+        return value
+    try:
+        return operator.index(value)
+    except TypeError:
+        return value
+
+
+def as_contribution(integrand: Any, dimension: int | np.integer | None = None) -> Contribution:
     """Wrap `integrand(u)` on the unit cube [0,1)^dimension (Lebesgue measure) as a `Contribution`.
 
     A `Contribution` passes through unchanged (its own dimension must agree if one is given).
+    `dimension` may be any integer-like value (a NumPy integer); bool and floats are rejected.
     """
+    if dimension is not None:
+        dimension = _index_or_same(dimension)
     if isinstance(integrand, Contribution):
         if dimension is not None and dimension != integrand.dimension:
             raise ValueError(

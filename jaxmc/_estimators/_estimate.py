@@ -41,7 +41,16 @@ class Estimate(eqx.Module):
     @property
     def standard_error(self) -> Float[Array, "*channels"]:
         """Standard error of `mean`: `standard_deviation / sqrt(count)`."""
-        return self.standard_deviation / jnp.sqrt(self.count)
+        return self.standard_deviation / jnp.sqrt(self._per_channel(self.count))
+
+    def _per_channel(self, value: Array) -> Array:
+        """A value of `count`'s (batch) shape, with an axis of length 1 per channel axis.
+
+        In a stack of estimates (vmap) `count` has the batch shape and the mean the batch shape
+        followed by the channels: plain broadcasting would align the batch with the channels.
+        """
+        extra = jnp.ndim(self.mean) - jnp.ndim(value)
+        return jnp.reshape(value, jnp.shape(value) + (1,) * max(extra, 0))
 
     @property
     def relative_error(self) -> Float[Array, "*channels"]:
@@ -63,13 +72,27 @@ class Estimate(eqx.Module):
         """
         if not 0.0 < level < 1.0:
             raise ValueError(f"level must lie in (0, 1), got {level}")
-        quantile = student_t_quantile(0.5 + 0.5 * level, self.count - 1.0)
+        quantile = self._per_channel(student_t_quantile(0.5 + 0.5 * level, self.count - 1.0))
         # Fewer than two contributions say nothing about the error: the interval is unbounded
         # (rather than inf * 0 = NaN).
         half_width = jnp.where(
-            self.count > 1, quantile * self.standard_error, jnp.full_like(self.mean, jnp.inf)
+            self._per_channel(self.count) > 1,
+            quantile * self.standard_error,
+            jnp.full_like(self.mean, jnp.inf),
         )
         return self.mean - half_width, self.mean + half_width
+
+    def require_valid(self) -> "Estimate":
+        """This estimate, if it has no invalid contributions; else a `ValueError` with the count.
+
+        `num_invalid > 0` means NaN/inf contributions or a pdf <= 0 where the integrand is not 0
+        entered the mean as 0, so the mean is biased. Works on batched estimates (`vmap`: the
+        count over all of them, and how many are affected). On a traced estimate (inside
+        `jit`, `vmap`, `grad`) the count is not known when Python runs: the check becomes an
+        `equinox.error_if`, raised as a `RuntimeError` when the program runs (without the count;
+        call it outside `jit` for the count). Usage: `est = jaxmc.integrate(...).require_valid()`.
+        """
+        return _require_valid(self, "Estimate.require_valid()")
 
     def __format__(self, spec: str) -> str:
         return _format(self, spec)
@@ -78,31 +101,131 @@ class Estimate(eqx.Module):
         return _format(self, "")
 
 
+_INVALID_CAUSES = (
+    "NaN/inf contributions, or a pdf <= 0 where the integrand is not 0; they entered the mean "
+    "as 0, so it is biased"
+)
+_INVALID_FIXES = (
+    "Fix the integrand (guard divisions, logs and square roots with jnp.where) or the sampler "
+    "(its pdf must be > 0 wherever the integrand is not 0)"
+)
+
+
+def _require_valid(estimate: Estimate, caller: str) -> Estimate:
+    """`Estimate.require_valid`, with `caller` naming the check in the messages."""
+    import numpy as np
+
+    invalid = estimate.num_invalid
+    if isinstance(invalid, jax.core.Tracer):
+        # No count exists while tracing: check when the program runs, on one scalar per estimate.
+        return eqx.error_if(
+            estimate,
+            invalid > 0,
+            f"{caller}: some contributions are invalid ({_INVALID_CAUSES}). "
+            f"{_INVALID_FIXES}. Outside jit, the same check reports the count.",
+        )
+    invalid = np.asarray(invalid)
+    total = float(invalid.sum())
+    if total == 0:
+        return estimate
+    if invalid.ndim:
+        affected = int(np.count_nonzero(invalid))
+        where = f" in {affected} of the {invalid.size} estimates of this batch {invalid.shape}"
+    else:
+        where = f" among {float(np.asarray(estimate.num_samples).sum()):.0f} samples"
+    raise ValueError(
+        f"{caller}: {total:.0f} invalid contributions{where} ({_INVALID_CAUSES}). "
+        f"{_INVALID_FIXES}; or look at num_invalid instead of checking."
+    )
+
+
+# At most this many estimates of a batch are printed (then "...").
+_SHOWN = 4
+
+
+def _mean_spec(mean: float, error: float, dtype) -> str:
+    """A format for `mean` with the digits its `error` supports: down to the error's second
+    significant digit (the error is printed with two), at least 2 and at most the dtype's."""
+    import math
+
+    import numpy as np
+
+    if not (math.isfinite(mean) and math.isfinite(error)) or error <= 0 or mean == 0:
+        return ".6g"
+    last = math.floor(math.log10(error)) - 1  # decimal place of the error's second digit
+    digits = math.floor(math.log10(abs(mean))) - last + 1
+    most = 17 if np.dtype(dtype).itemsize >= 8 else 9
+    return f"#.{min(max(digits, 2), most)}g"
+
+
+def _format_pair(mean: float, error: float, spec: str, dtype) -> str:
+    # A bare "g" (or nothing) asks for the digits the error supports; an explicit precision is
+    # the caller's choice.
+    automatic = spec in ("", "g")
+    text = format(mean, _mean_spec(mean, error, dtype) if automatic else spec)
+    if automatic:
+        # "#" keeps trailing zeros (1.0000000) but would also leave "12346." and "1.e-05".
+        text = text.replace(".e", "e").rstrip(".") if "." in text else text
+    return f"{text} ± {_format_error(error)}"
+
+
+def _format_error(error: float) -> str:
+    """Two significant digits, trailing zero kept (0.0090, not 0.009); 0 as "0"."""
+    if error == 0 or not (error == error and abs(error) != float("inf")):
+        return format(error, ".2g")
+    return format(error, "#.2g").replace(".e", "e").rstrip(".")
+
+
+def _format_channels(mean, error, spec: str, dtype) -> str:
+    if mean.ndim == 0:
+        return _format_pair(float(mean), float(error), spec, dtype)
+    pairs = ", ".join(
+        _format_pair(float(m), float(e), spec, dtype) for m, e in zip(mean.ravel(), error.ravel())
+    )
+    return f"[{pairs}]"
+
+
 def _format(estimate: Estimate, spec: str) -> str:
     import numpy as np
 
-    spec = spec or ".6g"
+    if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(estimate)):
+        mean = estimate.mean
+        return f"Estimate(traced: mean {mean.dtype}{list(mean.shape)})"
     mean = np.asarray(estimate.mean)
     error = np.asarray(estimate.standard_error)
-    if mean.ndim == 0:
-        body = f"{format(float(mean), spec)} ± {format(float(error), '.2g')}"
-    else:
-        pairs = ", ".join(
-            f"{format(float(m), spec)} ± {format(float(e), '.2g')}"
-            for m, e in zip(mean.ravel(), error.ravel())
-        )
-        body = f"[{pairs}]"
-    invalid = float(estimate.num_invalid)
-    suffix = f", {invalid:.0f} invalid contributions" if invalid else ""
-    return f"{body} (n={float(estimate.count):.0f}{suffix})"
+    count = np.asarray(estimate.count)
+    invalid = np.asarray(estimate.num_invalid)
+    total_invalid = float(invalid.sum())
+    if count.ndim == 0:
+        suffix = f", {total_invalid:.0f} invalid contributions" if total_invalid else ""
+        body = _format_channels(mean, error, spec, mean.dtype)
+        return f"{body} (n={float(count):.0f}{suffix})"
+    # A batch (vmap over parameters, pixels, ...): count has the batch shape, the mean the batch
+    # shape followed by the channels.
+    batch = count.shape
+    flat_mean = mean.reshape((count.size,) + mean.shape[count.ndim :])
+    flat_error = error.reshape(flat_mean.shape)
+    shown = [
+        _format_channels(flat_mean[i], flat_error[i], spec, mean.dtype)
+        for i in range(min(count.size, _SHOWN))
+    ]
+    if count.size > _SHOWN:
+        shown.append("...")
+    low, high = float(count.min()), float(count.max())
+    n = f"n={low:.0f}" if low == high else f"n={low:.0f}..{high:.0f}"
+    suffix = f", {total_invalid:.0f} invalid contributions in all" if total_invalid else ""
+    return f"Estimate batch of shape {batch}: {', '.join(shown)} ({n} each{suffix})"
 
 
-def student_t_quantile(probability: ArrayLike, degrees_of_freedom: ArrayLike) -> Float[Array, ""]:
+def student_t_quantile(
+    probability: ArrayLike, degrees_of_freedom: ArrayLike
+) -> Float[Array, "*batch"]:
     """Quantile of Student's t distribution, by bisection on its CDF (jax has no `t.ppf`).
 
     Args:
         probability: in (0.5, 1), scalar.
-        degrees_of_freedom: > 0, scalar (float; non-integers allowed). Non-positive gives `inf`.
+        degrees_of_freedom: > 0 (float; non-integers allowed), a scalar or an array (one
+            quantile each). Non-positive gives `inf`.
     """
     probability = jnp.asarray(probability)
     dof = jnp.asarray(degrees_of_freedom, probability.dtype)
@@ -120,8 +243,13 @@ def student_t_quantile(probability: ArrayLike, degrees_of_freedom: ArrayLike) ->
         too_small = upper_tail(jnp.exp(middle)) > tail
         return jnp.where(too_small, middle, low), jnp.where(too_small, high, middle)
 
+    # Bounds of the shape of the degrees of freedom (a batch of estimates has one per estimate).
+    shape = jnp.broadcast_shapes(jnp.shape(dof), jnp.shape(probability))
     low, high = jax.lax.fori_loop(
-        0, 80, body, (jnp.asarray(-12.0, probability.dtype), jnp.asarray(16.0, probability.dtype))
+        0,
+        80,
+        body,
+        (jnp.full(shape, -12.0, probability.dtype), jnp.full(shape, 16.0, probability.dtype)),
     )
     return jnp.where(dof > 0, jnp.exp(0.5 * (low + high)), jnp.inf)
 

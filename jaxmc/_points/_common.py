@@ -1,6 +1,9 @@
 """Argument checking, key handling and integer-to-float conversion shared by the point sets."""
 
+import functools
+import inspect
 import numbers
+import operator
 
 import jax
 import jax.numpy as jnp
@@ -12,11 +15,28 @@ from ._hash import triple32
 MAX_POINTS = 2**32  # indices are uint32
 
 
+def as_index(name: str, value) -> int:
+    """`value` as a Python int when it is integer-like (`operator.index`: a Python or NumPy
+    integer, or a concrete integer scalar array); `ValueError` for bool, floats (2.5 or 2.0) and
+    everything else, raised at trace time.
+    """
+    # bool has `__index__` too, but `True` as a count is a bug, not the number 1.
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be an int, got {value!r}.")
+    try:
+        return operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be an int, got {value!r}.") from None
+    except jax.errors.ConcretizationTypeError:
+        raise ValueError(
+            f"{name} must be a static int (it fixes an array shape), got a traced value."
+        ) from None
+
+
 def check_count(name: str, value, *, maximum: int | None = None) -> int:
-    """A static, non-negative Python integer (trace-time `ValueError` otherwise)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be a Python int, got {value!r}.")
-    value = int(value)
+    """A static, non-negative integer (integer-like values accepted, see `as_index`) as a Python
+    int (trace-time `ValueError` otherwise)."""
+    value = as_index(name, value)
     if value < 0:
         raise ValueError(f"{name} must be non-negative, got {value}.")
     if maximum is not None and value > maximum:
@@ -147,11 +167,40 @@ def below_one(values: Array) -> Array:
     )
 
 
+def _is_key_like(value) -> bool:
+    return isinstance(value, (jax.Array, np.ndarray, jax.core.Tracer)) and (
+        jnp.issubdtype(value.dtype, jax.dtypes.prng_key) or value.dtype == jnp.uint32
+    )
+
+
 def mark(independent_samples: bool):
-    """Sets the `independent_samples` attribute read by `jaxmc.integrate`."""
+    """Sets the `independent_samples` attribute read by `jaxmc.integrate`, and makes a call whose
+    arguments do not fit the signature because the key was left out (`sobol(16, 2)`) say so.
+
+    Without the key, Python's own message is "missing ... 'dimension'", which points away from
+    the mistake. The signature is only bound when the call itself fails to bind.
+    """
 
     def decorate(function):
-        function.independent_samples = independent_samples
-        return function
+        signature = inspect.signature(function)
+
+        @functools.wraps(function)
+        def point_set(*args, **kwargs):
+            try:
+                signature.bind(*args, **kwargs)
+            except TypeError as error:
+                first = args[0] if args else kwargs.get("key")
+                if not _is_key_like(first):
+                    raise TypeError(
+                        f"{function.__name__}(key, num_points, dimension, ...): the first "
+                        "argument must be a typed key jax.random.key(seed), got the "
+                        f"{type(first).__name__} {first!r} (was the key left out? e.g. "
+                        f"points.{function.__name__}(jax.random.key(0), 16, 2)); {error}"
+                    ) from error
+                raise
+            return function(*args, **kwargs)
+
+        point_set.independent_samples = independent_samples
+        return point_set
 
     return decorate
