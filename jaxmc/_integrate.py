@@ -101,7 +101,7 @@ def integrate(
     checks: bool = False,
     mesh: Any = None,
 ) -> Estimate:
-    """Monte Carlo estimate of an integral, streamed in chunks with `lax.scan` (bounded memory).
+    """Monte Carlo estimate of an integral, streamed in chunks in one compiled loop.
 
     Three ways to say what is integrated:
 

@@ -118,6 +118,10 @@ def importance_sampling(
     invalid (NaN, counted by `Estimate.num_invalid`, entering as 0): such a sampler cannot be
     unbiased for this integrand. Gradients stay finite through the double-`where` guard.
 
+    Support: where the distribution never samples (pdf = 0 on a region where f != 0) nothing is
+    invalid and the estimate is confidently wrong (it misses that region's integral); check a
+    proposal with `jaxmc.testing.support_coverage(f, distribution, domain)`.
+
     Args:
         integrand: `f(x)`, output shape `(*channels)`.
         distribution: the sampler; its pdf must be a scalar (shape `()`) per sample.
