@@ -6,7 +6,8 @@ A family is an `eqx.Module` distribution whose floating fields are unconstrained
 uniform prior (weight 0.1 by default), fits it to |f| by one of the losses (all with the
 signature `(model, f_values, x, sampling_pdf)`) in the deterministic mode (common random numbers,
 `optimistix` BFGS, multi-start, re-survey), the stochastic mode (fresh samples, optax) or the
-closed-form mode (VEGAS-style `rebin`, weighted `em_step`), and validates the result on fresh
+closed-form mode (VEGAS-style `rebin`, VEGAS's edge refinement `refine_map` for a `VegasMap`,
+weighted `em_step`), and validates the result on fresh
 samples (`FitResult`). See docs/learn.md.
 """
 
@@ -27,6 +28,8 @@ from ._learn._losses import pearson_chi2 as pearson_chi2
 from ._learn._losses import reverse_kl as reverse_kl
 from ._learn._losses import second_moment as second_moment
 from ._learn._losses import variance as variance
+from ._learn._vegas import VegasMap as VegasMap
+from ._learn._vegas import refine_map as refine_map
 
 __all__ = [
     "LOSSES",
@@ -36,6 +39,7 @@ __all__ = [
     "LogitNormalMixture",
     "PiecewiseGrid",
     "TruncatedNormalMixture",
+    "VegasMap",
     "VonMisesFisherMixture",
     "default_prior",
     "em_step",
@@ -43,6 +47,7 @@ __all__ = [
     "forward_kl",
     "pearson_chi2",
     "rebin",
+    "refine_map",
     "reverse_kl",
     "second_moment",
     "variance",
