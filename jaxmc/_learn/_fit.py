@@ -182,7 +182,8 @@ def fit(
       unbiased estimate of the loss gradient), updated by an optax `optimizer` (default
       `optax.adam(0.02)`), all inside one `lax.scan`.
     - `"closed_form"`: `rounds` rounds of survey then `closed_form_steps` (default 5) closed-form
-      updates (`rebin` for a `PiecewiseGrid`, `em_step` for mixtures): the VEGAS / EM baseline.
+      updates (`rebin` for a `PiecewiseGrid`, `refine_map` for a `VegasMap`, `em_step` for
+      mixtures): the VEGAS / EM baseline.
 
     Everything is traceable; `fit` under `jax.jit` (integrand and family structure fixed)
     compiles once. The integrand is integrated over the family's measure (Lebesgue on the unit
