@@ -199,6 +199,7 @@ def test_wavefront_loop_equals_the_per_pixel_loop(
         key=key, integrator=integrator, rr=rr, max_depth=max_depth, points=point_set,
         samples_per_pass=per_pass, chunk_pixels=5,
     )  # fmt: skip
+    monkeypatch.setattr(_film, "REGENERATION_MIN_SAMPLES", 1)  # small passes regenerate too
     images = {}
     for regeneration in (True, False):
         monkeypatch.setattr(_film, "REGENERATION", regeneration)

@@ -31,6 +31,11 @@ SHARED_PASS = 64
 REGENERATION = True
 """Whether integrands with a `Wavefront` run with path regeneration (False: per pixel, as the
 others; for ablations: the two give the same image up to rounding)."""
+REGENERATION_MIN_SAMPLES = 8
+"""Passes of fewer samples per pixel run per pixel even with a `Wavefront`: the regenerating
+loop's fixed per-pass costs (point slots sized for 64 spp, table copies per segment) outweigh
+its gain there (Cornell box 128², interleaved: 4 spp 0.42 s regenerating vs 0.22 s per pixel,
+8 spp 0.36 vs 0.41 s). Such passes compile their own program."""
 
 
 @runtime_checkable
@@ -169,7 +174,7 @@ def render_passes(
     block = SAMPLE_BLOCK if continues else samples_per_pass
     num_blocks = -(-max(samples_per_pass, SHARED_PASS) // block) if continues else 1
     options = (integrand, points, continues, block, num_blocks, chunk_pixels, dtype)
-    options += (REGENERATION,)
+    options += (REGENERATION and samples_per_pass >= REGENERATION_MIN_SAMPLES,)
     mesh = resolve_mesh(mesh)
     count = jnp.asarray(samples_per_pass, jnp.uint32)
     total = None

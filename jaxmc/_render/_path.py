@@ -385,10 +385,11 @@ def render_path(
     The image is rendered in passes of `samples_per_pass` samples per pixel, merged with
     `jaxmc.combine`; a point set with a `start` argument (`independent`, `sobol`, `halton`)
     continues its per-pixel sequence from pass to pass, others get a fresh key per pass.
-    `"path"` and `"implicit"` run with path regeneration: `chunk_pixels * 4` lanes trace one
-    path each, one vertex per step, and a lane whose path ended takes the next sample of the
-    pass (see docs/render_architecture.md); the points of two segments of `chunk_pixels`
-    pixels are held at a time. `"distribution"` evaluates `chunk_pixels` pixels at a time
+    `"path"` and `"implicit"` (passes of at least 8 spp) run with path regeneration:
+    `chunk_pixels * 4` lanes trace one path each, one vertex per step, and a lane whose path
+    ended takes the next sample of the pass (see docs/render_architecture.md); the points of
+    two segments of `chunk_pixels` pixels are held at a time. Smaller passes, and
+    `"distribution"`, evaluate `chunk_pixels` pixels at a time
     (`lax.map`), about `chunk_pixels * 4` camera samples at once (`chunk_pixels *
     samples_per_pass` for stratified designs). The image is the same either way up to
     rounding, and `jax.grad` of it goes through the per-pixel form.
