@@ -240,6 +240,15 @@ def _render_pass_impl(
     return jax.tree.map(lambda leaf: leaf.reshape(shape + (leaf.shape[1:] or (1,))), estimates)
 
 
+def _block_points(options, pixel_key, dimension: int, first) -> Array:
+    """One pixel's block of `block` points `(block, dimension)`: from index `first` of its
+    stream for a point set with `start`, else a fresh design for `pixel_key`."""
+    _, points, continues, block, _, dtype = options
+    if continues:
+        return points(pixel_key, block, dimension, start=first, dtype=dtype)
+    return points(pixel_key, block, dimension, dtype=dtype)
+
+
 def _per_pixel_chunk(options, scene, key, start, count, pixels, indices) -> Estimate:
     """The estimates of the pixels `pixels` `(P, 2)` (stream indices `indices` `(P,)`), each
     pixel's samples in blocks of `block` through `integrand.build(scene)`."""
@@ -250,10 +259,7 @@ def _per_pixel_chunk(options, scene, key, start, count, pixels, indices) -> Esti
     f = integrand.build(scene)
 
     def block_estimate(pixel, pixel_key, first, mask=None):
-        if continues:
-            u = points(pixel_key, block, dimension, start=first, dtype=dtype)
-        else:
-            u = points(pixel_key, block, dimension, dtype=dtype)
+        u = _block_points(options, pixel_key, dimension, first)
         values = jax.vmap(lambda row: f(pixel, row))(u)
         return from_contributions(values, mask)
 
@@ -343,10 +349,7 @@ def _regenerating_rows(options, chunk_pixels, scene, key, start, count, pixels, 
 
         def write(b, tables):
             first = start + jnp.uint32(block) * b.astype(jnp.uint32)
-            if continues:
-                u = jax.vmap(lambda k: points(k, block, dimension, start=first, dtype=dtype))(keys)
-            else:
-                u = jax.vmap(lambda k: points(k, block, dimension, dtype=dtype))(keys)
+            u = jax.vmap(lambda k: _block_points(options, k, dimension, first))(keys)
             tables = tables.reshape(2 * size, per_pixel, columns)
             corner = (jnp.int32(slot) * size, b * block, jnp.int32(0))
             tables = jax.lax.dynamic_update_slice(tables, u, corner)
