@@ -163,6 +163,7 @@ def cornell_box(
     to_world: Any = None,
     fov: float | None = None,
     extra_materials: Sequence[Any] = (),
+    light_gap: float | None = None,
     dtype=None,
 ) -> Scene:
     """Mitsuba 3's `mi.cornell_box()`: 8 shapes (5 walls, the light, 2 boxes; 18 parallelograms).
@@ -184,14 +185,26 @@ def cornell_box(
         fov: full field of view in degrees across the smaller image axis, replacing the default.
         extra_materials: materials no shape uses, appended after white, green, red (to make the
             scene carry more kinds, e.g. for benchmarks; see `build_scene`).
+        light_gap: None for Mitsuba's light (at y = 0.99, facing down); a float `g` in
+            (0, 1) turns the same rectangle over to face the ceiling, `g` below it (at
+            y = 1 - g): the room is then lit only by the ceiling's reflection (through the gap
+            between the light and the ceiling), and light sampling from the room finds only the
+            light's non-emitting back, the indirect-lighting case of path guiding
+            (`jaxmc.guide`). Everything else is unchanged.
         dtype: float dtype of the arrays; None for the default float.
     """
     dtype = jnp.zeros((), dtype).dtype
+    shapes = CORNELL_BOX_SHAPES
+    if light_gap is not None:
+        if not 0.0 < float(light_gap) < 1.0:
+            raise ValueError(f"light_gap must be in (0, 1), got {light_gap!r}.")
+        shapes = ((*CORNELL_BOX_SHAPES[0][:4], _ceiling_light_rows(float(light_gap))),)
+        shapes += CORNELL_BOX_SHAPES[1:]
     materials = {
         name: Lambertian(jnp.asarray(color, dtype)) for name, color in CORNELL_BOX_COLORS.items()
     }
     objects = []
-    for name, kind, bsdf, emits, rows in CORNELL_BOX_SHAPES:
+    for name, kind, bsdf, emits, rows in shapes:
         builder = rectangle if kind == "rectangle" else cube
         shape = builder(_affine(rows), dtype=dtype)
         emission = jnp.asarray(CORNELL_BOX_RADIANCE, dtype) if emits else None
@@ -201,6 +214,12 @@ def cornell_box(
         to_world=to_world, fov=fov, width=width, height=height, dtype=dtype,
     )  # fmt: skip
     return build_scene(objects, camera=camera, extra_materials=extra_materials)
+
+
+def _ceiling_light_rows(gap: float) -> list[list[float]]:
+    # Mitsuba's light rectangle (half sizes 0.23 x 0.19) with local +z to world +y and local
+    # y to world -z (a proper rotation), centred at y = 1 - gap.
+    return [[0.23, 0.0, 0.0, 0.0], [0.0, 0.0, 0.19, 1.0 - gap], [0.0, -0.19, 0.0, 0.01]]
 
 
 def _translate_scale(center, half_sizes, rotation=np.eye(3)) -> np.ndarray:
