@@ -214,3 +214,8 @@ from ._render._distribution import distribution_dimension as distribution_dimens
 from ._render._distribution import trace_distribution as trace_distribution  # noqa: E402
 
 __all__ += ["distribution_dimension", "trace_distribution"]
+
+# --- Export to Mitsuba 3's scene dictionary ----------------------------------------------------
+from ._render._mitsuba import mitsuba_dict as mitsuba_dict  # noqa: E402
+
+__all__ += ["mitsuba_dict"]
