@@ -219,3 +219,32 @@ __all__ += ["distribution_dimension", "trace_distribution"]
 from ._render._mitsuba import mitsuba_dict as mitsuba_dict  # noqa: E402
 
 __all__ += ["mitsuba_dict"]
+
+# --- Path guiding (learned spatio-directional sampling in the path tracer) ----------------------
+from ._render._guide import DEFAULT_SELECTIONS as DEFAULT_SELECTIONS  # noqa: E402
+from ._render._guide import Guide as Guide  # noqa: E402
+from ._render._guide import GuidedRender as GuidedRender  # noqa: E402
+from ._render._guide import GuideSamples as GuideSamples  # noqa: E402
+from ._render._guide import SpatialTree as SpatialTree  # noqa: E402
+from ._render._guide import build_tree as build_tree  # noqa: E402
+from ._render._guide import combine_passes as combine_passes  # noqa: E402
+from ._render._guide import default_directional as default_directional  # noqa: E402
+from ._render._guide import fit_guide as fit_guide  # noqa: E402
+from ._render._guide import initial_guide as initial_guide  # noqa: E402
+from ._render._guide import render_guided as render_guided  # noqa: E402
+from ._render._guide import vmf_map_step as vmf_map_step  # noqa: E402
+
+__all__ += [
+    "DEFAULT_SELECTIONS",
+    "Guide",
+    "GuideSamples",
+    "GuidedRender",
+    "SpatialTree",
+    "build_tree",
+    "combine_passes",
+    "default_directional",
+    "fit_guide",
+    "initial_guide",
+    "render_guided",
+    "vmf_map_step",
+]

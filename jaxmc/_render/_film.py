@@ -14,7 +14,7 @@ import functools
 import inspect
 import time
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -136,7 +136,7 @@ def check_film_options(samples_per_pixel, samples_per_pass, chunk_pixels) -> int
 
 
 def render_passes(
-    scene: Scene,
+    scene: Any,
     integrand: PixelIntegrand,
     samples_per_pixel: int,
     *,
@@ -150,6 +150,9 @@ def render_passes(
     name: str = "render",
 ) -> Estimate:
     """The image of `scene`'s camera under `integrand`, one `Estimate` per pixel.
+
+    `scene` is a `Scene`, or any pytree with a `camera` that `integrand` knows (the guided
+    integrator's `GuidedScene`: a scene with its guide, traced, so a new guide reuses the pass).
 
     Per pixel (key `fold_in(key, pixel index)`), `points(key_pixel, n, dimension)` drives the
     whole camera sample; passes of `samples_per_pass` samples per pixel (default: all, at most

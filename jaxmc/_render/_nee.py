@@ -8,6 +8,8 @@ the shading frame built from that normal, the outgoing direction in that frame, 
 index and whether the material is a Dirac (specular) one.
 """
 
+from collections.abc import Callable
+
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
@@ -64,12 +66,15 @@ def light_sample(
     mis: bool,
     counts: tuple[float, float] = (1.0, 1.0),
     heuristic: str = "power",
+    technique_pdf: Callable[[Array], Array] | None = None,
 ) -> Float[Array, "3"]:
     """One next-event estimate f L_e V cos / p_l at `at` (solid-angle measure), shape `(3,)`.
 
     With `mis`, times the light technique's weight against BRDF sampling
     (`mis_weights([p_l, p_b], counts, heuristic)[0]`, `counts` = (light samples, BRDF samples)
     of the combination). 0 for a Dirac material, an occluded or zero-density sample.
+    `technique_pdf(wi_local) -> ()` replaces the material's density p_b when directions come
+    from another technique (a guided mixture; None: the material's own sampling).
     """
     dtype = at.position.dtype
     sample = light_sampler(scene).sample(at.position, u)
@@ -79,7 +84,10 @@ def light_sample(
     pdf = sample.pdf.astype(dtype)
     weight = jnp.ones((), dtype)
     if mis:
-        brdf_pdf = material_pdf(scene, at.material, at.wo, wi)
+        if technique_pdf is None:
+            brdf_pdf = material_pdf(scene, at.material, at.wo, wi)
+        else:
+            brdf_pdf = technique_pdf(wi)
         densities = jnp.stack([pdf, brdf_pdf.astype(dtype)])
         weight = mis_weights(densities, jnp.asarray(counts, dtype), heuristic)[0]
     seen = visible(scene, at.position, sample.point.astype(dtype), at.normal)

@@ -239,6 +239,29 @@ class PathSteps:
 
     def step(self, state: PathState, u_k: Array) -> tuple[PathState, Array]:
         """One vertex: `(next state, alive)`; `u_k` `(bounce_dimension,)` shades the vertex."""
+        state, alive, _ = self.advance(state, u_k)
+        return state, alive
+
+    # The two hooks a guided integrator (`_guide.GuidedSteps`) replaces: how a direction is
+    # drawn at a vertex, and the density of that technique (in the light sample's MIS weight).
+    # Here: the material's own sampling.
+    def sample_direction(self, at, u_k: Array):
+        """`(wi local (3,), weight f cos / pdf (3,), solid-angle pdf (), the material's own
+        density at wi (), f's channel mean ())` at vertex `at`."""
+        scene = self.scene
+        light_dim = self.light_dimension
+        material_u = u_k[light_dim : light_dim + scene.material_dimension]
+        sample = material_sample(scene, at.material, at.wo, material_u)
+        f = safe_divide(jnp.mean(sample.weight) * sample.pdf, jnp.maximum(sample.wi[2], 0.0))
+        return sample.wi, sample.weight, sample.pdf, sample.pdf, f
+
+    def technique_pdf(self, at):
+        """The solid-angle density `wi (3,) local -> ()` of `sample_direction` at `at`, or None
+        for the material's own (`light_sample`'s default)."""
+        return None
+
+    def advance(self, state: PathState, u_k: Array) -> tuple[PathState, Array, "VertexRecord"]:
+        """`step`, and the `VertexRecord` of the vertex it shaded (what guiding learns from)."""
         scene, dtype = self.scene, state.origin.dtype
         hit = closest_hit(scene, state.origin, state.direction)
         emitted = emitted_radiance(scene, hit, state.direction).astype(dtype)
@@ -248,6 +271,7 @@ class PathSteps:
             )
         throughput = state.throughput
         radiance = state.radiance + throughput * emitted
+        found = radiance - state.radiance
         depth = state.depth + 1
         alive = hit.valid & (depth < self.max_depth)
 
@@ -258,13 +282,16 @@ class PathSteps:
         at = vertex(scene, position, normal, -state.direction, material)
         light_dim = self.light_dimension
         if self.nee:
-            value = light_sample(scene, at, u_k[:light_dim], mis=True)
+            value = light_sample(
+                scene, at, u_k[:light_dim], mis=True, technique_pdf=self.technique_pdf(at)
+            )
             radiance = radiance + jnp.where(alive, throughput * value, 0.0)
 
-        material_u = u_k[light_dim : light_dim + scene.material_dimension]
-        sample = material_sample(scene, material, at.wo, material_u)
-        throughput = throughput * sample.weight.astype(dtype)
-        alive = alive & (sample.pdf > 0.0)
+        wi, weight, pdf, brdf_pdf, f_mean = self.sample_direction(at, u_k)
+        pdf = pdf.astype(dtype)
+        shaded = alive & (pdf > 0.0)
+        throughput = throughput * weight.astype(dtype)
+        alive = shaded
         if self.rr != "none":
             largest = jnp.max(throughput)
             if self.rr == "mitsuba":
@@ -281,12 +308,46 @@ class PathSteps:
             )
         alive = alive & (jnp.max(throughput) > 0.0)
 
-        wi_world = warp.to_world(at.frame, sample.wi.astype(dtype))
+        wi_world = warp.to_world(at.frame, wi.astype(dtype))
+        record = VertexRecord(
+            position, wi_world, pdf, jnp.maximum(wi[2], 0.0).astype(dtype), throughput,
+            radiance - state.radiance, found, brdf_pdf.astype(dtype), f_mean.astype(dtype),
+            shaded & ~at.is_delta,
+        )  # fmt: skip
         state = PathState(
             offset_origin(position, normal, wi_world), wi_world, throughput, radiance, depth,
-            position, at.is_delta, sample.pdf.astype(dtype),
+            position, at.is_delta, pdf,
         )  # fmt: skip
-        return state, alive
+        return state, alive, record
+
+
+class VertexRecord(NamedTuple):
+    """What one step of `PathSteps.advance` saw at the vertex it shaded (for learning).
+
+    Attributes:
+        position: the vertex, `(3,)`.
+        direction: the world direction sampled there, `(3,)`.
+        pdf: its solid-angle density, `()`.
+        cosine: max(cos theta_i, 0) of it against the vertex's normal, `()`.
+        throughput: the path throughput after the vertex (weight and roulette included), `(3,)`.
+        increment: the radiance the step added (emission found at the vertex, MIS-weighted,
+            and the vertex's light sample), `(3,)`.
+        emitted: the part of `increment` that is the emission found at the vertex, `(3,)`.
+        material_pdf: the material's own sampling density at `direction`, `()`.
+        f: the BRDF's channel mean at (wo, direction), `()`.
+        valid: whether a non-Dirac vertex was shaded and a direction sampled, `()`.
+    """
+
+    position: Array
+    direction: Array
+    pdf: Array
+    cosine: Array
+    throughput: Array
+    increment: Array
+    emitted: Array
+    material_pdf: Array
+    f: Array
+    valid: Array
 
 
 def path_integrand(
