@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from jaxmc import render, warp
-from jaxmc._render import _guide, _path
+from jaxmc._render import _guide
 from jaxmc.learn import VonMisesFisherMixture
 
 DATA = Path(__file__).parent / "data"
@@ -61,24 +61,17 @@ def _guided_steps(scene, guide, max_depth=8, rr="mitsuba", rr_depth=5):
 
 def test_guide_off_is_the_unguided_path_tracer(key):
     # With every selection probability 0 the guided integrator draws the same directions from
-    # the same uniforms as `render_path`'s (the choice uniform is one extra column per bounce),
-    # so the radiance is bit for bit the same.
+    # the same uniforms as `render_path`'s (the technique choice reuses the direction's first
+    # uniform), so the radiance is bit for bit the same.
     scene = render.cornell_box(light_gap=0.1, width=8, height=8)
     guide = render.initial_guide(render.default_directional(), 3)
-    plain = _path.PathSteps(scene, "path", 8, "mitsuba", 5)
     guided = _guided_steps(scene, guide)
-    n, width = 512, plain.step_dimension
-    u = jax.random.uniform(key, (n, 2 + 7 * width))
-    blocks = u[:, 2:].reshape(n, 7, width)
-    choice = jnp.full((n, 7, 1), 0.5)
-    u_guided = jnp.concatenate(
-        [u[:, :2], jnp.concatenate([blocks[..., :3], choice, blocks[..., 3:]], -1).reshape(n, -1)],
-        axis=1,
-    )
+    assert guided.step_dimension == render.bounce_dimension(scene)
+    u = jax.random.uniform(key, (512, render.path_dimension(scene, max_depth=8)))
     pixel = jnp.array([4, 4])
     f = render.path_integrand(scene)
     expected = jax.vmap(lambda v: f(pixel, v))(u)
-    got = jax.vmap(lambda v: _guide.trace_recorded(guided, pixel, v)[0])(u_guided)
+    got = jax.vmap(lambda v: _guide.trace_recorded(guided, pixel, v)[0])(u)
     np.testing.assert_array_equal(got, expected)
     assert float(jnp.max(expected)) > 0
 

@@ -39,7 +39,7 @@ DEFAULT_SELECTIONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 
 
 class SpatialTree(eqx.Module):
-    """A complete kd-tree of static `depth` over R^3: `2**depth` leaves.
+    """A complete kd-tree of static `depth` over R^k: `2**depth` leaves.
 
     Node `i` (level order, root 0, children `2i + 1`, `2i + 2`) sends a point `x` right when
     `x[axis[i]] > split[i]`. Built by `build_tree` at sample medians, each leaf holds the same
@@ -59,8 +59,8 @@ class SpatialTree(eqx.Module):
     def num_leaves(self) -> int:
         return 2**self.depth
 
-    def leaf(self, x: Float[Array, "3"]) -> Int[Array, ""]:
-        """Index in [0, 2**depth) of the leaf that holds the point `x` `(3,)`."""
+    def leaf(self, x: Float[Array, " k"]) -> Int[Array, ""]:
+        """Index in [0, 2**depth) of the leaf that holds the point `x` `(k,)`."""
         node = jnp.zeros((), jnp.int32)
         for _ in range(self.depth):  # static depth: a few comparisons, no loop in the program
             right = x[self.axis[node]] > self.split[node]
@@ -68,21 +68,21 @@ class SpatialTree(eqx.Module):
         return node - (2**self.depth - 1)
 
 
-def build_tree(points: Float[Array, "m 3"], depth: int) -> tuple[SpatialTree, Array]:
-    """The balanced kd-tree of `points` `(m, 3)` (`m` a multiple of `2**depth`), and each leaf's
-    centroid `(2**depth, 3)`.
+def build_tree(points: Float[Array, "m k"], depth: int) -> tuple[SpatialTree, Array]:
+    """The balanced kd-tree of `points` `(m, k)` (`m` a multiple of `2**depth`), and each leaf's
+    centroid `(2**depth, k)`.
 
     Each node splits its points in two equal halves at their median along the axis of their
     widest extent (the split coordinate is the midpoint of the two middle points), so dense
     regions get small cells. Level by level, no Python loop over points.
     """
-    m = points.shape[0]
+    m, k = points.shape
     if m % (2**depth) or m < 2**depth * 2:
         raise ValueError(f"build_tree needs a multiple of 2 * 2**depth points, got {m}.")
     axes, splits = [], []
     ordered = points
     for level in range(depth):
-        groups = ordered.reshape(2**level, m // 2**level, 3)
+        groups = ordered.reshape(2**level, m // 2**level, k)
         extent = jnp.max(groups, axis=1) - jnp.min(groups, axis=1)
         axis = jnp.argmax(extent, axis=-1).astype(jnp.int32)  # (nodes,)
         coordinate = jnp.take_along_axis(groups, axis[:, None, None], axis=2)[..., 0]
@@ -92,14 +92,71 @@ def build_tree(points: Float[Array, "m 3"], depth: int) -> tuple[SpatialTree, Ar
         half = m // 2 ** (level + 1)
         splits.append(0.5 * (sorted_coordinate[:, half - 1] + sorted_coordinate[:, half]))
         axes.append(axis)
-        ordered = groups.reshape(m, 3)
+        ordered = groups.reshape(m, k)
     tree = SpatialTree(jnp.concatenate(axes), jnp.concatenate(splits), depth)
-    centroids = jnp.mean(ordered.reshape(2**depth, m // 2**depth, 3), axis=1)
+    centroids = jnp.mean(ordered.reshape(2**depth, m // 2**depth, k), axis=1)
     return tree, centroids
 
 
 # --------------------------------------------------------------------------------------------
 # The guide.
+
+
+class VMFLobes(eqx.Module):
+    """A `VonMisesFisherMixture` in the form the path tracer evaluates per vertex: unit means,
+    concentrations, log weight + log normaliser and the weights' CDF precomputed (a member's
+    `log_pdf` would redo the softmax, the bounded kappa and the normaliser at every call).
+
+    Attributes:
+        mean: unit mean directions `(K, 3)`.
+        kappa: concentrations `(K,)`.
+        log_scale: log weight + log normaliser per lobe `(K,)`.
+        cdf: cumulative weights `(K,)` (last entry 1).
+    """
+
+    mean: Float[Array, "K 3"]
+    kappa: Float[Array, " K"]
+    log_scale: Float[Array, " K"]
+    cdf: Float[Array, " K"]
+
+    @classmethod
+    def of(cls, mixture: VonMisesFisherMixture) -> "VMFLobes":
+        """The evaluation form of `mixture` (unbatched)."""
+        from .._learn._families import _log_vmf_normaliser
+
+        weights = mixture.weights
+        kappa = mixture.kappa
+        log_scale = jnp.log(weights) + _log_vmf_normaliser(kappa)
+        cdf = jnp.cumsum(weights)
+        return cls(mixture.mean, kappa, log_scale, cdf / cdf[-1])
+
+    def pdf(self, w: Float[Array, "3"]) -> Float[Array, ""]:
+        """Density per unit solid angle at the unit vector `w` `(3,)`."""
+        return jnp.sum(jnp.exp(self.log_scale + self.kappa * (self.mean @ w - 1.0)))
+
+    def sample(self, u: Float[Array, "2"]) -> Float[Array, "3"]:
+        """A unit vector `(3,)`: `u[0]` picks the lobe and is reused for its cosine, `u[1]`
+        is the azimuth (as `VonMisesFisherMixture.sample`)."""
+        k = self.cdf.shape[0]
+        index = jnp.minimum(jnp.sum(self.cdf <= u[0]), k - 1)
+        below = jnp.where(index > 0, self.cdf[jnp.maximum(index - 1, 0)], 0.0)
+        reused = jnp.clip(safe_divide(u[0] - below, self.cdf[index] - below), 0.0, 1.0)
+        kappa = self.kappa[index]
+        w = 1 + jnp.log(reused + (1 - reused) * jnp.exp(-2 * kappa)) / kappa
+        w = jnp.clip(w, -1.0, 1.0)
+        radius = jnp.sqrt(jnp.maximum(1 - w * w, 0.0))
+        phi = 2 * jnp.pi * u[1]
+        local = jnp.stack([radius * jnp.cos(phi), radius * jnp.sin(phi), w])
+        return warp.to_world(warp.coordinate_system(self.mean[index]), local)
+
+
+def evaluation_form(directional: Any) -> Any:
+    """What the path tracer evaluates for a (batched) directional family: `VMFLobes` for a
+    `VonMisesFisherMixture`, the family itself for any other (which then needs `pdf` and
+    `sample`)."""
+    if isinstance(directional, VonMisesFisherMixture):
+        return jax.vmap(VMFLobes.of)(directional)
+    return directional
 
 
 class Guide(eqx.Module):
@@ -113,17 +170,60 @@ class Guide(eqx.Module):
             needs `sample(u (2,)) -> (3,)` and `pdf(w (3,)) -> ()`.
         selection: probability of sampling the guide in each leaf, `(num_leaves,)` in [0, 1)
             (0 where the leaf is untrained).
+        sampler: `evaluation_form(directional)`, what the path tracer evaluates (None: set
+            from `directional`).
     """
 
     tree: SpatialTree
     directional: Any
     selection: Float[Array, " leaves"]
+    sampler: Any = None
+    class_scale: Float[Array, ""] = None
 
-    def at(self, x: Float[Array, "3"]) -> tuple[Any, Float[Array, ""]]:
-        """`(directional density, selection probability)` of the leaf holding `x` `(3,)`."""
-        leaf = self.tree.leaf(x)
+    def __init__(self, tree, directional, selection, sampler=None, class_scale=None):
+        self.tree, self.directional, self.selection = tree, directional, selection
+        self.sampler = evaluation_form(directional) if sampler is None else sampler
+        self.class_scale = jnp.zeros((), selection.dtype) if class_scale is None else class_scale
+
+    def key(self, x: Float[Array, "3"], normal: Float[Array, "3"]) -> Float[Array, "4"]:
+        """The tree's coordinates of a vertex: `spatial_key(x, normal, class_scale)`."""
+        return spatial_key(x, normal, self.class_scale)
+
+    def at(self, x: Float[Array, "3"], normal: Float[Array, "3"]) -> tuple[Any, Float[Array, ""]]:
+        """`(directional density, selection probability)` of the cell holding the vertex at `x`
+        `(3,)` with unit geometric `normal` `(3,)`; the density in its fitted form."""
+        return self.at_key(self.key(x, normal))
+
+    def at_key(self, key: Float[Array, "4"]) -> tuple[Any, Float[Array, ""]]:
+        """`at` for tree coordinates `key` `(4,)`."""
+        leaf = self.tree.leaf(key)
         member = jax.tree.map(lambda a: a[leaf], self.directional)
         return member, self.selection[leaf]
+
+    def sampler_at(
+        self, x: Float[Array, "3"], normal: Float[Array, "3"]
+    ) -> tuple[Any, Float[Array, ""]]:
+        """`at`, with the density in its evaluation form (`sampler`)."""
+        leaf = self.tree.leaf(self.key(x, normal))
+        member = jax.tree.map(lambda a: a[leaf], self.sampler)
+        return member, self.selection[leaf]
+
+
+def normal_class(normal: Float[Array, "3"]) -> Int[Array, ""]:
+    """Which of the 6 cube-map faces a unit `normal` `(3,)` points to: 2 * axis + (negative)."""
+    axis = jnp.argmax(jnp.abs(normal)).astype(jnp.int32)
+    return 2 * axis + (normal[axis] < 0).astype(jnp.int32)
+
+
+def spatial_key(
+    x: Float[Array, "3"], normal: Float[Array, "3"], class_scale: Float[Array, ""]
+) -> Float[Array, "4"]:
+    """A vertex's coordinates for the spatial tree: its position and `class_scale *
+    normal_class(normal)`. With `class_scale` above the scene's extent the tree splits by
+    orientation first, so no cell mixes the two walls of a corner (whose incident light
+    differs: one lobe cannot serve both)."""
+    face = normal_class(normal).astype(x.dtype)
+    return jnp.concatenate([x, (jnp.asarray(class_scale, x.dtype) * face)[None]])
 
 
 def fibonacci_directions(count: int) -> np.ndarray:
@@ -135,7 +235,7 @@ def fibonacci_directions(count: int) -> np.ndarray:
     return np.stack([radius * np.cos(phi), radius * np.sin(phi), z], axis=-1)
 
 
-def default_directional(components: int = 8, kappa: float = 3.0, *, max_kappa: float = 1e3,
+def default_directional(components: int = 4, kappa: float = 3.0, *, max_kappa: float = 1e3,
                         dtype=None) -> VonMisesFisherMixture:  # fmt: skip
     """A `VonMisesFisherMixture` of `components` equal lobes of concentration `kappa` pointing
     in Fibonacci directions: the starting point of every leaf before it has seen samples."""
@@ -163,6 +263,7 @@ class GuideSamples(NamedTuple):
 
     Attributes:
         position: the vertex `(n, 3)`.
+        normal: its unit geometric normal on the viewer's side `(n, 3)`.
         direction: the direction sampled there `(n, 3)` (world frame).
         value: the target density's unnormalised value along it `(n,)`: the radiance the rest
             of the path brought back along `direction` (channel mean) times the cosine at the
@@ -174,6 +275,7 @@ class GuideSamples(NamedTuple):
     """
 
     position: Array
+    normal: Array
     direction: Array
     value: Array
     pdf: Array
@@ -201,7 +303,7 @@ def samples_from_records(
     value = jnp.mean(incident, axis=-1) * records.cosine
     valid = records.valid & alive & jnp.isfinite(value)
     return GuideSamples(
-        records.position, records.direction, jnp.where(valid, value, 0.0),
+        records.position, records.normal, records.direction, jnp.where(valid, value, 0.0),
         jnp.where(valid, records.pdf, 1.0), jnp.where(valid, records.material_pdf, 0.0),
         jnp.where(valid, records.f, 0.0), valid,
     )  # fmt: skip
@@ -267,14 +369,15 @@ def fit_guide(
     update: Callable | None = None,
     iterations: int = 4,
     build_points: int | None = None,
-    capacity: float = 2.0,
+    capacity: float = 1.0,
     min_samples: int = 32,
     selections: tuple[float, ...] = DEFAULT_SELECTIONS,
 ) -> Guide:
     """The guide refitted to `samples` (flattened to `(n, ...)`); traceable (`jax.jit` it).
 
-    1. A new balanced tree of `guide.tree.depth` levels is built at the positions of
-       `build_points` (default `min(n, 64 * leaves)`) valid vertices drawn uniformly.
+    1. A new balanced tree of `guide.tree.depth` levels is built at the `spatial_key`s
+       (position and normal class) of `build_points` (default `min(n, 64 * leaves)`) valid
+       vertices drawn uniformly.
     2. Each new leaf starts from the old guide's density at its centroid (warm start).
     3. The samples are sorted into the leaves, at most `capacity * n / leaves` per leaf
        (a random subset beyond), and split at random in two halves. On the first, each leaf's
@@ -303,14 +406,24 @@ def fit_guide(
     any_valid = jnp.any(flat.valid)
     chance = jnp.where(any_valid, flat.valid, True).astype(flat.position.dtype)
     chosen = jax.random.choice(key_build, n, (build_points,), p=chance / jnp.sum(chance))
-    tree, centroids = build_tree(flat.position[chosen], depth)
+    inside_positions = jnp.where(flat.valid[:, None], flat.position, flat.position[chosen[0]])
+    extent = jnp.max(jnp.max(inside_positions, axis=0) - jnp.min(inside_positions, axis=0))
+    class_scale = (4.0 * extent + 1.0).astype(flat.position.dtype)
+    keys = jax.vmap(spatial_key, in_axes=(0, 0, None))(flat.position, flat.normal, class_scale)
+    tree, centroids = build_tree(keys[chosen], depth)
 
-    start = jax.vmap(lambda c: guide.at(c)[0])(centroids)
+    def old_density(centroid):
+        # The old guide's cell at the centroid (its classes rescaled to the old tree's keys).
+        face = jnp.round(centroid[3] / class_scale)
+        return guide.at_key(jnp.concatenate([centroid[:3], (guide.class_scale * face)[None]]))[0]
 
-    leaf = jax.vmap(tree.leaf)(flat.position)
+    start = jax.vmap(old_density)(centroids)
+
+    leaf = jax.vmap(tree.leaf)(keys)
     leaf = jnp.where(flat.valid, leaf, leaves)  # invalid rows sort last
-    shuffle = jax.random.permutation(key_order, n)
-    order = shuffle[jnp.argsort(leaf[shuffle], stable=True)]
+    # One sort: by leaf, at random within a leaf (so a capped leaf keeps a random subset).
+    jitter = jax.random.uniform(key_order, (n,), flat.position.dtype, maxval=0.5)
+    order = jnp.argsort(leaf.astype(flat.position.dtype) + jitter)
     counts = jnp.bincount(leaf, length=leaves + 1)[:leaves]
     first = jnp.cumsum(counts) - counts
     per_leaf = 2 * max(1, math.ceil(capacity * n / leaves / 2))
@@ -351,26 +464,34 @@ def fit_guide(
     best = jnp.asarray(selections, guide.selection.dtype)[jnp.argmin(moments, axis=1)]
     trained = jnp.sum(value > 0, axis=1) >= min_samples
     chance = jnp.where(trained, best, 0.0).astype(guide.selection.dtype)
-    return Guide(tree, directional, chance)
+    return Guide(tree, directional, chance, class_scale=class_scale)
 
 
 # --------------------------------------------------------------------------------------------
 # The guided integrator.
 
 
+_ONE_BELOW = {
+    jnp.dtype(jnp.float32): float(1.0 - np.finfo(np.float32).epsneg),
+    jnp.dtype(jnp.float64): float(1.0 - np.finfo(np.float64).epsneg),
+}
+
+
 def guided_bounce_dimension(scene: Scene) -> int:
-    """Uniforms one guided bounce reads: light (3, with lights), the technique choice (1), the
-    direction (max(material's, 2)), roulette (1)."""
+    """Uniforms one guided bounce reads: light (3, with lights), the direction (max(material's,
+    2); its first also makes the technique choice), roulette (1). The unguided bounce's count
+    for materials that read at least 2."""
     from ._path import bounce_dimension
 
-    return bounce_dimension(scene, "path") + 1 + max(0, 2 - scene.material_dimension)
+    return bounce_dimension(scene, "path") + max(0, 2 - scene.material_dimension)
 
 
 class GuidedSteps(PathSteps):
     """`PathSteps` of the `"path"` integrator whose directions come from the one-sample mixture
     `alpha * guide + (1 - alpha) * material` (alpha the guide's selection probability in the
     vertex's cell, 0 at Dirac vertices), weighed by the mixture's density everywhere (throughput,
-    both MIS weights). Per bounce: light (3), choice (1), direction, roulette (1)."""
+    both MIS weights). Per bounce: light (3), direction (its first uniform also chooses the
+    technique), roulette (1)."""
 
     def __init__(self, scene: Scene, guide: Guide, max_depth: int, rr: str, rr_depth: int):
         super().__init__(scene, "path", max_depth, rr, rr_depth)
@@ -378,8 +499,13 @@ class GuidedSteps(PathSteps):
         self.step_dimension = guided_bounce_dimension(scene)
 
     def _mixture(self, at):
-        member, alpha = self.guide.at(at.position)
+        # The light sample's MIS weight and the direction sample of one vertex share a lookup.
+        cached = getattr(self, "_cached", None)
+        if cached is not None and cached[0] is at:
+            return cached[1]
+        member, alpha = self.guide.sampler_at(at.position, at.normal)
         alpha = jnp.where(at.is_delta, 0.0, alpha).astype(at.position.dtype)
+        self._cached = (at, (member, alpha))
         return member, alpha
 
     def _density(self, at, member, alpha, wi):
@@ -394,12 +520,18 @@ class GuidedSteps(PathSteps):
     def sample_direction(self, at, u_k):
         scene, dtype = self.scene, at.position.dtype
         light_dim = self.light_dimension
-        choice = u_k[light_dim]
-        u_dir = u_k[light_dim + 1 : light_dim + 1 + max(scene.material_dimension, 2)]
+        u_dir = u_k[light_dim : light_dim + max(scene.material_dimension, 2)]
         member, alpha = self._mixture(at)
+        # The technique choice reuses the first direction uniform, rescaled within the chosen
+        # side (so alpha = 0 gives the material exactly the uniforms `PathSteps` gives it).
+        use_guide = u_dir[0] < alpha
+        below = jnp.where(use_guide, 0.0, alpha)
+        width = jnp.where(use_guide, alpha, 1.0 - alpha)
+        first = jnp.clip(safe_divide(u_dir[0] - below, width), 0.0, _ONE_BELOW[dtype])
+        first = jnp.where(alpha > 0, first, u_dir[0])
+        u_dir = u_dir.at[0].set(first.astype(dtype))
         brdf = material_sample(scene, at.material, at.wo, u_dir[: scene.material_dimension])
         guided = warp.to_local(at.frame, member.sample(u_dir[:2]).astype(dtype))
-        use_guide = choice < alpha
         wi = jnp.where(use_guide, guided, brdf.wi.astype(dtype))
         pdf = self._density(at, member, alpha, wi)
         f = material_eval(scene, at.material, at.wo, wi).astype(dtype)
@@ -481,7 +613,11 @@ def _training_pass_impl(gscene, key, integrand, samples_per_pixel, dtype):
         [(indices % camera.width).astype(jnp.int32), (indices // camera.width).astype(jnp.int32)],
         axis=1,
     )
-    u = jax.random.uniform(key, (camera.num_pixels, samples_per_pixel, dimension), dtype)
+    from ..points import independent
+
+    # The hashed stream (about ten times faster than `jax.random.uniform` on CPU).
+    u = independent(key, camera.num_pixels * samples_per_pixel, dimension, dtype=dtype)
+    u = u.reshape(camera.num_pixels, samples_per_pixel, dimension)
     radiance, samples = jax.vmap(
         lambda pixel, u_pixel: jax.vmap(lambda v: trace_recorded(steps, pixel, v))(u_pixel)
     )(pixels, u)
@@ -591,7 +727,7 @@ def render_guided(
         training_spp: samples per pixel of each training pass.
         depth: levels of the spatial tree (`2**depth` cells).
         directional: an unbatched directional density every leaf starts from (default
-            `default_directional()`, 8 vMF lobes).
+            `default_directional()`, 4 vMF lobes).
         update: `update(member, directions, values, pdfs) -> member` refitting one leaf
             (default: `iterations` EM steps; needed for a family `em_step` does not know).
         iterations: EM steps per training pass.

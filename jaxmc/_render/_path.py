@@ -310,7 +310,7 @@ class PathSteps:
 
         wi_world = warp.to_world(at.frame, wi.astype(dtype))
         record = VertexRecord(
-            position, wi_world, pdf, jnp.maximum(wi[2], 0.0).astype(dtype), throughput,
+            position, at.normal, wi_world, pdf, jnp.maximum(wi[2], 0.0).astype(dtype), throughput,
             radiance - state.radiance, found, brdf_pdf.astype(dtype), f_mean.astype(dtype),
             shaded & ~at.is_delta,
         )  # fmt: skip
@@ -326,6 +326,7 @@ class VertexRecord(NamedTuple):
 
     Attributes:
         position: the vertex, `(3,)`.
+        normal: its unit geometric normal on the viewer's side, `(3,)`.
         direction: the world direction sampled there, `(3,)`.
         pdf: its solid-angle density, `()`.
         cosine: max(cos theta_i, 0) of it against the vertex's normal, `()`.
@@ -339,6 +340,7 @@ class VertexRecord(NamedTuple):
     """
 
     position: Array
+    normal: Array
     direction: Array
     pdf: Array
     cosine: Array
