@@ -27,8 +27,13 @@ def test_tree_splits_at_medians_into_equal_leaves(key):
     for leaf in range(16):
         np.testing.assert_allclose(points[leaves == leaf].mean(axis=0), centroids[leaf], atol=1e-5)
     assert int(tree.axis[0]) == 0  # the widest axis first
-    with pytest.raises(ValueError, match="multiple"):
-        render.build_tree(points[:100], 4)
+    with pytest.raises(ValueError, match="at least"):
+        render.build_tree(points[:20], 4)
+    # Ties (points of one plane) stay on one side, as `leaf` sends them: build and lookup agree.
+    planar = points.at[:3000, 1].set(0.0)
+    tree, _ = render.build_tree(planar, 4)
+    counts = np.bincount(np.asarray(jax.vmap(tree.leaf)(planar)), minlength=16)
+    assert counts.sum() == 4096 and counts.max() < 4096
 
 
 def test_map_step_shrinks_a_lobe_fitted_to_one_sample(key):

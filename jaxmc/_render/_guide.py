@@ -69,32 +69,45 @@ class SpatialTree(eqx.Module):
 
 
 def build_tree(points: Float[Array, "m k"], depth: int) -> tuple[SpatialTree, Array]:
-    """The balanced kd-tree of `points` `(m, k)` (`m` a multiple of `2**depth`), and each leaf's
-    centroid `(2**depth, k)`.
+    """The kd-tree of `points` `(m, k)` cut at medians, and each leaf's centroid
+    `(2**depth, k)` (zeros for an empty leaf).
 
-    Each node splits its points in two equal halves at their median along the axis of their
-    widest extent (the split coordinate is the midpoint of the two middle points), so dense
-    regions get small cells. Level by level, no Python loop over points.
+    Each node splits its points at the median along the axis of their widest extent (the
+    midpoint of the two middle values), and points go to the children by value, exactly as
+    `SpatialTree.leaf` sends them, so the tree partitions the points it was built from as it
+    will partition every later point. Without ties every leaf holds the same number of them;
+    points tied at a median (vertices of one wall, one normal class) stay together, so some
+    leaves hold more. Level by level, no Python loop over points.
     """
     m, k = points.shape
-    if m % (2**depth) or m < 2**depth * 2:
-        raise ValueError(f"build_tree needs a multiple of 2 * 2**depth points, got {m}.")
+    if m < 2 * 2**depth:
+        raise ValueError(
+            f"build_tree needs at least 2 * 2**depth = {2 * 2**depth} points, got {m}."
+        )
+    node = jnp.zeros((m,), jnp.int32)
+    ones = jnp.ones((m,), jnp.int32)
     axes, splits = [], []
-    ordered = points
     for level in range(depth):
-        groups = ordered.reshape(2**level, m // 2**level, k)
-        extent = jnp.max(groups, axis=1) - jnp.min(groups, axis=1)
-        axis = jnp.argmax(extent, axis=-1).astype(jnp.int32)  # (nodes,)
-        coordinate = jnp.take_along_axis(groups, axis[:, None, None], axis=2)[..., 0]
-        order = jnp.argsort(coordinate, axis=1)
-        groups = jnp.take_along_axis(groups, order[..., None], axis=1)
-        sorted_coordinate = jnp.take_along_axis(coordinate, order, axis=1)
-        half = m // 2 ** (level + 1)
-        splits.append(0.5 * (sorted_coordinate[:, half - 1] + sorted_coordinate[:, half]))
+        nodes = 2**level
+        low = jax.ops.segment_min(points, node, nodes)
+        high = jax.ops.segment_max(points, node, nodes)
+        axis = jnp.argmax(high - low, axis=-1).astype(jnp.int32)  # (nodes,)
+        coordinate = jnp.take_along_axis(points, axis[node][:, None], axis=1)[:, 0]
+        order = jnp.lexsort((coordinate, node))  # by node, then coordinate
+        ranked = coordinate[order]
+        count = jax.ops.segment_sum(ones, node, nodes)
+        middle = jnp.cumsum(count) - count + count // 2
+        below = ranked[jnp.clip(middle - 1, 0, m - 1)]
+        above = ranked[jnp.clip(middle, 0, m - 1)]
+        split = jnp.where(count >= 2, 0.5 * (below + above), jnp.inf).astype(points.dtype)
         axes.append(axis)
-        ordered = groups.reshape(m, k)
+        splits.append(split)
+        node = 2 * node + (coordinate > split[node]).astype(jnp.int32)
     tree = SpatialTree(jnp.concatenate(axes), jnp.concatenate(splits), depth)
-    centroids = jnp.mean(ordered.reshape(2**depth, m // 2**depth, k), axis=1)
+    leaves = 2**depth
+    total = jax.ops.segment_sum(points, node, leaves)
+    count = jax.ops.segment_sum(ones, node, leaves)
+    centroids = total / jnp.maximum(count, 1)[:, None].astype(points.dtype)
     return tree, centroids
 
 
@@ -215,15 +228,26 @@ def normal_class(normal: Float[Array, "3"]) -> Int[Array, ""]:
     return 2 * axis + (normal[axis] < 0).astype(jnp.int32)
 
 
+# A fixed generic mixing of the coordinates: the tree's keys of distinct points on one plane
+# (a wall, all at y = -1) differ in every coordinate, so a median never falls inside a run of
+# ties, which would send every tied point one way and leave the other child empty.
+_MIX = np.array([[0.0, 0.61, 0.37], [0.53, 0.0, 0.29], [0.41, 0.23, 0.0]]) * 1e-3
+
+
 def spatial_key(
     x: Float[Array, "3"], normal: Float[Array, "3"], class_scale: Float[Array, ""]
 ) -> Float[Array, "4"]:
-    """A vertex's coordinates for the spatial tree: its position and `class_scale *
-    normal_class(normal)`. With `class_scale` above the scene's extent the tree splits by
-    orientation first, so no cell mixes the two walls of a corner (whose incident light
-    differs: one lobe cannot serve both)."""
-    face = normal_class(normal).astype(x.dtype)
-    return jnp.concatenate([x, (jnp.asarray(class_scale, x.dtype) * face)[None]])
+    """A vertex's coordinates for the spatial tree `(4,)`: its position, slightly mixed (x +
+    1e-3 M x for a fixed generic M, so points of one plane are not tied), and `class_scale *
+    normal_class(normal) + sum(x)`. With `class_scale` above 4 times the scene's extent the
+    tree splits by orientation first (the classes' ranges do not overlap), so no cell mixes the
+    two walls of a corner (whose incident light differs: one lobe cannot serve both), and a
+    split inside one class is a plane cut rather than a tie."""
+    dtype = x.dtype
+    mixed = x + x @ jnp.asarray(_MIX, dtype).T
+    face = normal_class(normal).astype(dtype)
+    orientation = jnp.asarray(class_scale, dtype) * face + jnp.sum(x)
+    return jnp.concatenate([mixed, orientation[None]])
 
 
 def fibonacci_directions(count: int) -> np.ndarray:
@@ -401,21 +425,23 @@ def fit_guide(
     leaves = 2**depth
     if build_points is None:
         build_points = min(n, 64 * leaves)
-    build_points = max(2 * leaves, build_points - build_points % leaves)
+    build_points = max(2 * leaves, build_points)
     key_build, key_order = jax.random.split(key)
     any_valid = jnp.any(flat.valid)
     chance = jnp.where(any_valid, flat.valid, True).astype(flat.position.dtype)
     chosen = jax.random.choice(key_build, n, (build_points,), p=chance / jnp.sum(chance))
     inside_positions = jnp.where(flat.valid[:, None], flat.position, flat.position[chosen[0]])
     extent = jnp.max(jnp.max(inside_positions, axis=0) - jnp.min(inside_positions, axis=0))
-    class_scale = (4.0 * extent + 1.0).astype(flat.position.dtype)
+    class_scale = (8.0 * extent + 1.0).astype(flat.position.dtype)
     keys = jax.vmap(spatial_key, in_axes=(0, 0, None))(flat.position, flat.normal, class_scale)
     tree, centroids = build_tree(keys[chosen], depth)
 
     def old_density(centroid):
         # The old guide's cell at the centroid (its classes rescaled to the old tree's keys).
-        face = jnp.round(centroid[3] / class_scale)
-        return guide.at_key(jnp.concatenate([centroid[:3], (guide.class_scale * face)[None]]))[0]
+        rest = jnp.sum(centroid[:3])
+        face = jnp.round((centroid[3] - rest) / class_scale)
+        orientation = guide.class_scale * face + rest
+        return guide.at_key(jnp.concatenate([centroid[:3], orientation[None]]))[0]
 
     start = jax.vmap(old_density)(centroids)
 
