@@ -85,6 +85,7 @@ nav:
       - "Rendering: direct illumination and MIS": render_direct.md
       - "Rendering: path tracing": render_path.md
       - "Rendering: how the core fits together": render_architecture.md
+      - "Rendering: path guiding": guide.md
       - Learning importance distributions (jaxmc.learn): learn.md
       - Scale-out: scale.md
   - API reference:

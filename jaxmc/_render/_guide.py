@@ -6,7 +6,7 @@ of the cell of a spatial tree that holds the vertex (probability alpha), and wei
 the mixture's density, in the path throughput and in the next-event MIS weights. The material's
 component keeps full support, so every pixel stays an unbiased estimate whatever was learned.
 
-The guide (`Guide`) is a pytree: a balanced kd-tree (`SpatialTree`, cut at sample medians, so
+The guide (`Guide`) is a pytree: a kd-tree (`SpatialTree`, cut at sample medians, so
 cells are small where path vertices pile up) and, per leaf, one member of a batched directional
 family (default `jaxmc.learn.VonMisesFisherMixture`, fitted by weighted EM) with its selection
 probability. `fit_guide` refits both from `GuideSamples` (vertex, sampled direction, its density
@@ -42,8 +42,8 @@ class SpatialTree(eqx.Module):
     """A complete kd-tree of static `depth` over R^k: `2**depth` leaves.
 
     Node `i` (level order, root 0, children `2i + 1`, `2i + 2`) sends a point `x` right when
-    `x[axis[i]] > split[i]`. Built by `build_tree` at sample medians, each leaf holds the same
-    number of the building points.
+    `x[axis[i]] > split[i]`. Built by `build_tree` at sample medians (without ties, each leaf
+    holds the same number of the building points).
 
     Attributes:
         axis: split axis per inner node, int32 `(2**depth - 1,)`.
@@ -399,7 +399,7 @@ def fit_guide(
 ) -> Guide:
     """The guide refitted to `samples` (flattened to `(n, ...)`); traceable (`jax.jit` it).
 
-    1. A new balanced tree of `guide.tree.depth` levels is built at the `spatial_key`s
+    1. A new tree of `guide.tree.depth` levels is built at the medians of the `spatial_key`s
        (position and normal class) of `build_points` (default `min(n, 64 * leaves)`) valid
        vertices drawn uniformly.
     2. Each new leaf starts from the old guide's density at its centroid (warm start).
@@ -735,7 +735,7 @@ def render_guided(
 
     Each pixel value is the box-filtered pixel integral of radiance, as in `render_path`. The
     first `training_passes` passes of `training_spp` samples per pixel each record every
-    shaded vertex (`GuideSamples`) and refit the guide after the pass (`fit_guide`: a balanced
+    shaded vertex (`GuideSamples`) and refit the guide after the pass (`fit_guide`: a
     kd-tree of `depth` levels, one `directional` density per leaf, warm-started); the first pass
     samples materials alone (unless `guide` is given). The remaining `samples_per_pixel -
     training_passes * training_spp` samples are rendered with the last guide (path
