@@ -14,6 +14,7 @@ and the radiance the rest of the path brought back along it), recorded by the tr
 of `render_guided`. See docs/guide.md.
 """
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -604,9 +605,6 @@ def trace_recorded(steps: PathSteps, pixel: Array, u: Array) -> tuple[Array, Gui
 
     (state, _), (records, alive) = jax.lax.scan(body, (state, jnp.asarray(True)), blocks)
     return state.radiance, samples_from_records(records, alive)
-
-
-import dataclasses  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
