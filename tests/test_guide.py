@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxmc import render, warp
+from jaxmc import points, render, warp
 from jaxmc._render import _guide
 from jaxmc.learn import VonMisesFisherMixture
 
@@ -126,13 +126,16 @@ def test_furnace_with_a_wrong_guide_within_five_sigma(key):
     np.testing.assert_array_less(np.abs(mean - exact), 5 * error)
 
 
-def test_guided_furnace_render_within_five_sigma(key):
-    # The whole renderer (training passes, refits, inverse-variance merge) on the furnace.
+@pytest.mark.parametrize("point_set", [None, points.sobol])
+def test_guided_furnace_render_within_five_sigma(key, point_set):
+    # The whole renderer (training passes, refits, inverse-variance merge) on the furnace, with
+    # iid points and with one Sobol' stream per pixel through training and rendering.
     albedo, emission = 0.5, 1.0
     scene = render.furnace_sphere(albedo, emission, subdivisions=1, width=8, height=8)
     result = render.render_guided(
-        scene, 64, key=key, max_depth=6, rr="none", training_passes=2, training_spp=8, depth=3
-    )
+        scene, 64, key=key, max_depth=6, rr="none", training_passes=2, training_spp=8, depth=3,
+        points=point_set,
+    )  # fmt: skip
     exact = emission * (1 - albedo**6) / (1 - albedo)
     mean = np.asarray(result.image.mean, np.float64).mean(axis=(0, 1))
     error = np.sqrt(np.sum(np.asarray(result.image.standard_error, np.float64) ** 2, (0, 1))) / 64

@@ -148,6 +148,7 @@ def render_passes(
     on_pass: Callable[[int, float], None] | None = None,
     mesh=None,
     name: str = "render",
+    first_sample: int = 0,
 ) -> Estimate:
     """The image of `scene`'s camera under `integrand`, one `Estimate` per pixel.
 
@@ -161,7 +162,9 @@ def render_passes(
     blocks of `SAMPLE_BLOCK` samples under a loop with a run-time trip count, so every pass of
     up to 64 samples shares one compiled program; others (stratified designs) get a fresh key
     per pass and one program per pass size. `on_pass(index, seconds)` is called after each pass
-    with its wall time (`block_until_ready`; the first includes compilation).
+    with its wall time (`block_until_ready`; the first includes compilation). `first_sample`
+    offsets every pixel's stream (a point set with `start`): the guided renderer's training
+    passes take the samples before it.
 
     Returns an `Estimate` with `mean`, `standard_deviation` `(height, width, 3)` and `count`,
     `num_samples`, `num_invalid` `(height, width, 1)` (so `standard_error` broadcasts).
@@ -188,7 +191,7 @@ def render_passes(
         steps = tqdm(steps, desc=f"{name} {samples_per_pixel} spp", unit="pass")
     for index in steps:
         if continues:
-            pass_key, start = key, index * samples_per_pass
+            pass_key, start = key, first_sample + index * samples_per_pass
         else:
             pass_key, start = jax.random.fold_in(key, index), 0
         began = time.perf_counter()

@@ -626,7 +626,7 @@ class GuidedIntegrand:
         return lambda pixel, u: trace_recorded(steps, pixel, u)[0]
 
 
-def _training_pass_impl(gscene, key, integrand, samples_per_pixel, dtype):
+def _training_pass_impl(gscene, key, start, integrand, samples_per_pixel, points, continues, dtype):
     from ..estimators import from_contributions
 
     camera = gscene.camera
@@ -637,11 +637,15 @@ def _training_pass_impl(gscene, key, integrand, samples_per_pixel, dtype):
         [(indices % camera.width).astype(jnp.int32), (indices // camera.width).astype(jnp.int32)],
         axis=1,
     )
-    from ..points import independent
-
-    # The hashed stream (about ten times faster than `jax.random.uniform` on CPU).
-    u = independent(key, camera.num_pixels * samples_per_pixel, dimension, dtype=dtype)
-    u = u.reshape(camera.num_pixels, samples_per_pixel, dimension)
+    # Each pixel's stream, keyed as the film's passes key it (`fold_in(key, pixel index)`), so
+    # a point set with `start` runs one sequence per pixel through training and rendering.
+    keys = jax.vmap(lambda index: jax.random.fold_in(key, index))(indices)
+    if continues:
+        u = jax.vmap(lambda k: points(k, samples_per_pixel, dimension, start=start, dtype=dtype))(
+            keys
+        )
+    else:
+        u = jax.vmap(lambda k: points(k, samples_per_pixel, dimension, dtype=dtype))(keys)
     radiance, samples = jax.vmap(
         lambda pixel, u_pixel: jax.vmap(lambda v: trace_recorded(steps, pixel, v))(u_pixel)
     )(pixels, u)
@@ -651,7 +655,7 @@ def _training_pass_impl(gscene, key, integrand, samples_per_pixel, dtype):
     return estimates, samples
 
 
-_training_pass = jax.jit(_training_pass_impl, static_argnums=(2, 3, 4))
+_training_pass = jax.jit(_training_pass_impl, static_argnums=(3, 4, 5, 6, 7))
 _fit_guide = jax.jit(
     fit_guide,
     static_argnames=(
@@ -724,6 +728,7 @@ def render_guided(
     iterations: int = 4,
     selections: tuple[float, ...] = DEFAULT_SELECTIONS,
     min_samples: int = 32,
+    points: Callable | None = None,
     samples_per_pass: int | None = None,
     chunk_pixels: int = 4096,
     guide: Guide | None = None,
@@ -757,6 +762,10 @@ def render_guided(
         iterations: EM steps per training pass.
         selections: candidate probabilities of sampling the guide, chosen per cell.
         min_samples: non-zero samples a cell needs to be sampled at all.
+        points: point-set function as in `render_path` (default `jaxmc.points.independent`).
+            A point set with `start` (independent, Sobol', Halton) runs one sequence per pixel
+            through the training passes and on into the rendering passes; others get a fresh
+            design per pass.
         samples_per_pass: samples per pixel per rendering pass (default: the largest count
             of at most 64 that divides the samples left after training).
         chunk_pixels: as in `render_path`.
@@ -765,7 +774,7 @@ def render_guided(
     """
     import time
 
-    from ._film import render_passes
+    from ._film import render_passes, resolve_points
 
     if scene.camera is None:
         raise ValueError("render_guided needs a scene with a camera.")
@@ -797,13 +806,17 @@ def render_guided(
             dtype,
         )  # fmt: skip
     integrand = GuidedIntegrand(max_depth, rr, rr_depth)
+    point_set, continues = resolve_points(points)
     passes, images = [], []
-    key_train, key_fit, key_render = jax.random.split(key, 3)
+    key_stream, key_fit = jax.random.split(key)
     for index in range(training_passes):
         began = time.perf_counter()
+        # Continuing sets: one stream per pixel (the pass starts where the last ended);
+        # others: a fresh design per pass.
+        pass_key = key_stream if continues else jax.random.fold_in(key_stream, index)
         estimate, samples = _training_pass(
-            GuidedScene(scene, guide), jax.random.fold_in(key_train, index), integrand,
-            training_spp, dtype,
+            GuidedScene(scene, guide), pass_key, jnp.asarray(index * training_spp, jnp.uint32),
+            integrand, training_spp, point_set, continues, dtype,
         )  # fmt: skip
         guide = _fit_guide(
             guide, samples, jax.random.fold_in(key_fit, index), update=update,
@@ -822,9 +835,10 @@ def render_guided(
             )
         began = time.perf_counter()
         estimate = render_passes(
-            GuidedScene(scene, guide), integrand, remaining, key=key_render,
-            samples_per_pass=samples_per_pass, chunk_pixels=chunk_pixels,
-            name="render_guided",
+            GuidedScene(scene, guide), integrand, remaining,
+            key=key_stream if continues else jax.random.fold_in(key_stream, training_passes),
+            points=points, samples_per_pass=samples_per_pass, chunk_pixels=chunk_pixels,
+            name="render_guided", first_sample=training_passes * training_spp if continues else 0,
         )  # fmt: skip
         jax.block_until_ready(estimate)
         seconds = time.perf_counter() - began
