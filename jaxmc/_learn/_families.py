@@ -420,6 +420,20 @@ def _log_vmf_normaliser(kappa: Array) -> Array:
     return jnp.log(kappa) - jnp.log(2 * jnp.pi) - jnp.log(-jnp.expm1(-2 * kappa))
 
 
+def sample_vmf_lobe(
+    mean: Float[Array, " 3"], kappa: Float[Array, ""], u0: Float[Array, ""], u1: Float[Array, ""]
+) -> Float[Array, " 3"]:
+    """A unit vector `(3,)` from the vMF lobe of unit `mean` `(3,)` and concentration `kappa`:
+    Jakob's stable inversion `w = 1 + log(u0 + (1 - u0) e^(-2 kappa)) / kappa` for the cosine,
+    `u1` the azimuth."""
+    w = 1 + jnp.log(u0 + (1 - u0) * jnp.exp(-2 * kappa)) / kappa
+    w = jnp.clip(w, -1, 1)
+    radius = jnp.sqrt(jnp.maximum(1 - w * w, 0))
+    phi = 2 * jnp.pi * u1
+    local = jnp.stack([radius * jnp.cos(phi), radius * jnp.sin(phi), w])
+    return warp.to_world(warp.coordinate_system(mean), local)
+
+
 @final
 class VonMisesFisherMixture(_Mixture):
     """Mixture of von Mises-Fisher lobes on the unit sphere (solid-angle measure).
@@ -513,13 +527,7 @@ class VonMisesFisherMixture(_Mixture):
         """A unit vector `(3,)`."""
         check_uniforms(u, 2, "VonMisesFisherMixture")
         index, reused = sample_reuse_from_weights(self.weights, u[0])
-        kappa = self.kappa[index]
-        w = 1 + jnp.log(reused + (1 - reused) * jnp.exp(-2 * kappa)) / kappa
-        w = jnp.clip(w, -1, 1)
-        radius = jnp.sqrt(jnp.maximum(1 - w * w, 0))
-        phi = 2 * jnp.pi * u[1]
-        local = jnp.stack([radius * jnp.cos(phi), radius * jnp.sin(phi), w])
-        return warp.to_world(warp.coordinate_system(self.mean[index]), local)
+        return sample_vmf_lobe(self.mean[index], self.kappa[index], reused, u[1])
 
     def component_log_pdf(self, x: Float[Array, " 3"]) -> Float[Array, " K"]:
         """log of each lobe's density per unit solid angle at `x`, shape `(K,)`."""

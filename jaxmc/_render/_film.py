@@ -205,6 +205,17 @@ def render_passes(
     return total
 
 
+def pixel_grid(camera) -> tuple[Array, Array]:
+    """`(indices uint32 (P,), pixels int32 (P, 2))` of every pixel, row-major as
+    `pixel_coordinates`, from an iota rather than a (P, 2) constant embedded in the program."""
+    indices = jnp.arange(camera.num_pixels, dtype=jnp.uint32)
+    pixels = jnp.stack(
+        [(indices % camera.width).astype(jnp.int32), (indices // camera.width).astype(jnp.int32)],
+        axis=1,
+    )
+    return indices, pixels
+
+
 def _render_pass_impl(
     scene, key, start, count, integrand, points, continues, block, num_blocks, chunk_pixels,
     dtype, regeneration, mesh,
@@ -218,13 +229,7 @@ def _render_pass_impl(
     (`_regenerating_rows`); others per pixel (`_per_pixel_chunk`).
     """
     camera = scene.camera
-    # Pixel coordinates from an iota (row-major, as `pixel_coordinates`) rather than a
-    # (num_pixels, 2) constant embedded in the program.
-    indices = jnp.arange(camera.num_pixels, dtype=jnp.uint32)
-    pixels = jnp.stack(
-        [(indices % camera.width).astype(jnp.int32), (indices // camera.width).astype(jnp.int32)],
-        axis=1,
-    )
+    indices, pixels = pixel_grid(camera)
     options = (integrand, points, continues, block, num_blocks, dtype)
     wavefront = getattr(integrand, "wavefront", None)
     if regeneration and wavefront is not None and wavefront(scene) is not None:

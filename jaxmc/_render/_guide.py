@@ -27,7 +27,9 @@ from jaxtyping import Array, Float, Int
 
 from .. import warp
 from .._distributions._base import safe_divide
+from .._learn._families import sample_vmf_lobe
 from ..learn import VonMisesFisherMixture
+from ._film import pixel_grid, render_passes, resolve_points
 from ._path import PathSteps, VertexRecord, check_path_options
 from ._scene import Scene, material_eval, material_pdf, material_sample
 
@@ -155,13 +157,7 @@ class VMFLobes(eqx.Module):
         index = jnp.minimum(jnp.sum(self.cdf <= u[0]), k - 1)
         below = jnp.where(index > 0, self.cdf[jnp.maximum(index - 1, 0)], 0.0)
         reused = jnp.clip(safe_divide(u[0] - below, self.cdf[index] - below), 0.0, 1.0)
-        kappa = self.kappa[index]
-        w = 1 + jnp.log(reused + (1 - reused) * jnp.exp(-2 * kappa)) / kappa
-        w = jnp.clip(w, -1.0, 1.0)
-        radius = jnp.sqrt(jnp.maximum(1 - w * w, 0.0))
-        phi = 2 * jnp.pi * u[1]
-        local = jnp.stack([radius * jnp.cos(phi), radius * jnp.sin(phi), w])
-        return warp.to_world(warp.coordinate_system(self.mean[index]), local)
+        return sample_vmf_lobe(self.mean[index], self.kappa[index], reused, u[1])
 
 
 def evaluation_form(directional: Any) -> Any:
@@ -386,6 +382,14 @@ def _update_vmf(member, direction, value, pdf, iterations: int):
     return jax.lax.scan(one, member, None, length=iterations)[0]
 
 
+def _check_selections(selections: tuple[float, ...]) -> None:
+    if not all(0.0 <= a < 1.0 for a in selections) or 0.0 not in selections:
+        raise ValueError(
+            f"selections must lie in [0, 1) (the material keeps support) and include 0, got "
+            f"{selections}."
+        )
+
+
 def fit_guide(
     guide: Guide,
     samples: GuideSamples,
@@ -415,11 +419,7 @@ def fit_guide(
        p_guide + (1 - alpha) p_material); 0 in leaves with fewer than `min_samples` samples of
        non-zero value. Where the guide cannot help, that is 0 (pure material sampling).
     """
-    if not all(0.0 <= a < 1.0 for a in selections) or 0.0 not in selections:
-        raise ValueError(
-            f"selections must lie in [0, 1) (the material keeps support) and include 0, got "
-            f"{selections}."
-        )
+    _check_selections(selections)
     flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[samples.valid.ndim :]), samples)
     n = flat.valid.shape[0]
     depth = guide.tree.depth
@@ -632,11 +632,7 @@ def _training_pass_impl(gscene, key, start, integrand, samples_per_pixel, points
     camera = gscene.camera
     steps = integrand.wavefront(gscene)
     dimension = integrand.dimension(gscene)
-    indices = jnp.arange(camera.num_pixels, dtype=jnp.uint32)
-    pixels = jnp.stack(
-        [(indices % camera.width).astype(jnp.int32), (indices // camera.width).astype(jnp.int32)],
-        axis=1,
-    )
+    indices, pixels = pixel_grid(camera)
     # Each pixel's stream, keyed as the film's passes key it (`fold_in(key, pixel index)`), so
     # a point set with `start` runs one sequence per pixel through training and rendering.
     keys = jax.vmap(lambda index: jax.random.fold_in(key, index))(indices)
@@ -774,8 +770,6 @@ def render_guided(
     """
     import time
 
-    from ._film import render_passes, resolve_points
-
     if scene.camera is None:
         raise ValueError("render_guided needs a scene with a camera.")
     if scene.emitters is None or scene.emitters.num_emitters == 0:
@@ -794,11 +788,7 @@ def render_guided(
             f"samples_per_pixel ({samples_per_pixel!r}) must be an int of at least "
             f"training_passes * training_spp = {training_passes * training_spp}."
         )
-    if not all(0.0 <= a < 1.0 for a in selections) or 0.0 not in selections:
-        raise ValueError(
-            f"selections must lie in [0, 1) (the material keeps support) and include 0, got "
-            f"{selections}."
-        )
+    _check_selections(selections)
     dtype = scene.camera.to_world.dtype
     if guide is None:
         guide = initial_guide(
@@ -847,19 +837,3 @@ def render_guided(
         if on_pass is not None:
             on_pass("render", remaining, seconds)
     return GuidedRender(combine_passes(images), guide, passes, images)
-
-
-__all__ = [
-    "DEFAULT_SELECTIONS",
-    "Guide",
-    "GuideSamples",
-    "GuidedRender",
-    "SpatialTree",
-    "build_tree",
-    "combine_passes",
-    "default_directional",
-    "fit_guide",
-    "initial_guide",
-    "render_guided",
-    "vmf_map_step",
-]
