@@ -57,6 +57,13 @@ from ._warp._spherical import (
     square_to_power_cosine_hemisphere_pdf as square_to_power_cosine_hemisphere_pdf,
 )
 from ._warp._spherical import square_to_uniform_cone as square_to_uniform_cone
+from ._warp._rectangle import min_solid_angle as min_solid_angle
+from ._warp._rectangle import rectangle_solid_angle as rectangle_solid_angle
+from ._warp._rectangle import spherical_rectangle_to_square as spherical_rectangle_to_square
+from ._warp._rectangle import square_to_spherical_rectangle as square_to_spherical_rectangle
+from ._warp._rectangle import (
+    square_to_spherical_rectangle_pdf as square_to_spherical_rectangle_pdf,
+)
 from ._warp._spherical import square_to_uniform_cone_pdf as square_to_uniform_cone_pdf
 from ._warp._spherical import square_to_uniform_hemisphere as square_to_uniform_hemisphere
 from ._warp._spherical import square_to_uniform_hemisphere_pdf as square_to_uniform_hemisphere_pdf
@@ -79,8 +86,11 @@ __all__ = [
     "interval_to_exponential_pdf",
     "interval_to_std_normal",
     "interval_to_std_normal_pdf",
+    "min_solid_angle",
     "parallelogram_to_square",
     "power_cosine_hemisphere_to_square",
+    "rectangle_solid_angle",
+    "spherical_rectangle_to_square",
     "square_to_box",
     "square_to_box_pdf",
     "square_to_cosine_hemisphere",
@@ -93,6 +103,8 @@ __all__ = [
     "square_to_parallelogram_pdf",
     "square_to_power_cosine_hemisphere",
     "square_to_power_cosine_hemisphere_pdf",
+    "square_to_spherical_rectangle",
+    "square_to_spherical_rectangle_pdf",
     "square_to_std_normal",
     "square_to_std_normal_pdf",
     "square_to_triangle",

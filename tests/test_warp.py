@@ -18,6 +18,12 @@ GRAZING_INCIDENT = (float(np.sqrt(1.0 - 0.05**2)), 0.0, 0.05)
 TRIANGLE = ((0.1, 0.2), (1.9, 0.5), (0.7, 1.6))
 PARALLELOGRAM = ((0.2, 0.1), (1.5, 0.3), (-0.4, 1.2))
 SQUARE = ((0.0, 0.0), (1.0, 1.0))
+# (reference, corner, edge1, edge2): a lamp 0.1 below a ceiling point (3.9 sr), and a tilted
+# rectangle seen obliquely (0.26 sr).
+SPHERICAL_RECTANGLES = {
+    "near": ((0.1, 0.9, 0.0), (-0.25, 0.99, -0.2), (0.5, 0.0, 0.0), (0.0, 0.0, 0.4)),
+    "tilted": ((0.0, 0.0, 0.0), (0.3, 0.2, 1.0), (0.3, 0.4, 0.0), (-0.8, 0.6, 0.0)),
+}
 
 
 def jit_vmap(function, in_axes=0):
@@ -46,6 +52,37 @@ def _in_box(low, high, slack=1e-6):
     return lambda x: np.all(
         (x >= np.asarray(low) - slack) & (x <= np.asarray(high) + slack), axis=-1
     )
+
+
+def _spherical_rectangle_case(name, rectangle) -> "Case":
+    """The spherical-rectangle warp seen as a direction from the reference (its density is per
+    unit solid angle there), so that the sphere's chi-square bins test it."""
+
+    def parts(dtype):
+        reference, corner, edge1, edge2 = _arrays(rectangle, dtype)
+        return reference, corner, edge1, edge2
+
+    def sample(u):
+        reference, *light = parts(u.dtype)
+        offset = warp.square_to_spherical_rectangle(u, reference, *light) - reference
+        return offset / jnp.linalg.norm(offset)
+
+    def point(v):
+        # Where the ray from the reference along v meets the rectangle's plane.
+        reference, corner, edge1, edge2 = parts(v.dtype)
+        normal = jnp.cross(edge1, edge2)
+        t = jnp.dot(corner - reference, normal) / jnp.dot(v, normal)
+        return reference, reference + jnp.where(t > 0.0, t, jnp.inf) * v
+
+    def pdf(v):
+        reference, x = point(v)
+        return warp.square_to_spherical_rectangle_pdf(x, reference, *parts(v.dtype)[1:])
+
+    def inverse(v):
+        reference, x = point(v)
+        return warp.spherical_rectangle_to_square(x, reference, *parts(v.dtype)[1:])
+
+    return Case(f"spherical_rectangle_{name}", sample, pdf, inverse, "sphere", _unit)
 
 
 def _triangle(b):
@@ -185,6 +222,7 @@ def _cases() -> list[Case]:
             lambda v: _unit(v) & (v[..., 2] >= -0.7 - 1e-6),
         ),
     ]
+    cases += [_spherical_rectangle_case(*item) for item in SPHERICAL_RECTANGLES.items()]
     for exponent in (1.0, 10.0, 1e3):
         cases.append(
             Case(

@@ -29,11 +29,13 @@ from .._warp._planar import (
     square_to_triangle,
     square_to_uniform_disk_concentric,
 )
+from .._warp._rectangle import min_solid_angle, rectangle_solid_angle, sample_with_solid_angle
 from .._warp._spherical import square_to_uniform_cone, square_to_uniform_sphere
 from ._geometry import parallelogram_intersect, planar_intersect, sphere_intersect
 
 SELECTIONS = ("power", "uniform")
 SPHERE_SAMPLINGS = ("cone", "area")
+RECTANGLE_SAMPLINGS = ("spherical", "area")
 
 
 def _floats(name: str, value: ArrayLike, trailing: tuple[int, ...]) -> Array:
@@ -116,6 +118,30 @@ class RectangleLights(eqx.Module):
         """Uniform point (u[0] along edge1, u[1] along edge2) and its area pdf 1 / area."""
         point = square_to_parallelogram(u, self.origin[index], self.edge1[index], self.edge2[index])
         return point, safe_divide(jnp.ones_like(u[0]), self.area()[index])
+
+    def _spherical(self, index: Array, omega: Array) -> Array:
+        # Orthogonal edges and a solid angle of at least `min_solid_angle` (below it area
+        # sampling is as good and free of the arc construction's rounding).
+        edge1, edge2 = self.edge1[index], self.edge2[index]
+        lengths = jnp.linalg.norm(edge1) * jnp.linalg.norm(edge2)
+        orthogonal = jnp.abs(jnp.dot(edge1, edge2)) <= 1e-5 * lengths
+        return orthogonal & (omega >= min_solid_angle(omega.dtype))
+
+    def solid_angle(self, index: Array, reference: Array) -> tuple[Array, Array]:
+        """Solid angle light `index` subtends at `reference` and whether it is sampled by its
+        spherical rectangle there (`sample_spherical`); `()`, `()`."""
+        edge1, edge2 = self.edge1[index], self.edge2[index]
+        omega = rectangle_solid_angle(reference, self.origin[index], edge1, edge2)
+        return omega, self._spherical(index, omega)
+
+    def sample_spherical(self, index: Array, reference: Array, u: Array) -> tuple:
+        """Point (3,) of light `index` uniform in the solid angle it subtends at `reference`,
+        that solid angle and whether it is used (as `solid_angle`)."""
+        point, omega = sample_with_solid_angle(
+            u.astype(reference.dtype), reference, self.origin[index], self.edge1[index],
+            self.edge2[index],
+        )  # fmt: skip
+        return point, omega, self._spherical(index, omega)
 
     def intersect(self, origin: Array, direction: Array) -> Float[Array, " num"]:
         """Ray parameter of the hit with each light (either side), inf on a miss; (num,)."""
@@ -355,12 +381,17 @@ class EmitterSample(eqx.Module):
     emitter: Int[Array, ""]
 
 
-def _check_options(selection: str, sphere_sampling: str) -> None:
+def _check_options(selection: str, sphere_sampling: str, rectangle_sampling: str = "area") -> None:
     if selection not in SELECTIONS:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}.")
     if sphere_sampling not in SPHERE_SAMPLINGS:
         raise ValueError(
             f"sphere_sampling must be one of {SPHERE_SAMPLINGS}, got {sphere_sampling!r}."
+        )
+    if rectangle_sampling not in RECTANGLE_SAMPLINGS:
+        raise ValueError(
+            f"rectangle_sampling must be one of {RECTANGLE_SAMPLINGS}, "
+            f"got {rectangle_sampling!r}."
         )
 
 
@@ -444,6 +475,7 @@ def sample_emitter(
     *,
     selection: str = "power",
     sphere_sampling: str = "cone",
+    rectangle_sampling: str = "area",
 ) -> EmitterSample:
     """Samples a point on an area emitter as seen from `reference`.
 
@@ -454,7 +486,10 @@ def sample_emitter(
     1 - cos(theta), u[2] the azimuth, via `jaxmc.warp.square_to_uniform_cone` with the accurate
     1 - cos(alpha)), and uniform in area when `reference` is inside or on it;
     `sphere_sampling="area"` always samples the whole sphere uniformly in area (half of those
-    points face away).
+    points face away). With `rectangle_sampling="spherical"` a rectangle (orthogonal edges) is
+    sampled uniformly in the solid angle it subtends (`jaxmc.warp.square_to_spherical_rectangle`,
+    same roles of u[1] and u[2]) wherever that is at least `min_solid_angle` of the dtype; in
+    area otherwise, and always with `"area"` (default).
 
     Args:
         emitters: the `AreaEmitters` (at least one area light).
@@ -462,6 +497,7 @@ def sample_emitter(
         u: uniforms, shape (3,).
         selection: `"power"` or `"uniform"`.
         sphere_sampling: `"cone"` or `"area"`.
+        rectangle_sampling: `"area"` or `"spherical"`.
 
     Returns:
         An `EmitterSample`; its `pdf` is per unit solid angle at `reference` (the area pdf
@@ -469,7 +505,7 @@ def sample_emitter(
         undefined (the reference in the light's plane).
     """
     _check_emitters(emitters)
-    _check_options(selection, sphere_sampling)
+    _check_options(selection, sphere_sampling, rectangle_sampling)
     reference = _vector("reference", reference)
     u = jnp.asarray(u)
     if u.shape != (3,):
@@ -482,12 +518,18 @@ def sample_emitter(
     for offset, name, group in groups:
         local = _local(index, offset, group.count)
         point, area_pdf = group.sample_area(local, u[1:])
+        spherical = None
+        if name == "rectangles" and rectangle_sampling == "spherical":
+            solid_point, omega, spherical = group.sample_spherical(local, reference, u[1:])
+            point = jnp.where(spherical, solid_point, point)
         normal = group.normal_at(local, point)
         offset_vector = point - reference
         distance = _norm(offset_vector)
         direction = safe_divide(offset_vector, distance)
         cos_light = -jnp.dot(normal, direction)
         pdf = _area_to_solid_angle(area_pdf, distance, cos_light)
+        if spherical is not None:
+            pdf = jnp.where(spherical, safe_divide(jnp.ones_like(omega), omega), pdf)
         front = cos_light > 0.0
         if name == "spheres" and sphere_sampling == "cone":
             axis, center_distance, one_minus_cos, outside = _sphere_cone(
@@ -523,9 +565,11 @@ def emitter_pdf(
     *,
     selection: str = "power",
     sphere_sampling: str = "cone",
+    rectangle_sampling: str = "area",
 ) -> Float[Array, ""]:
     """Solid-angle density at `reference` with which `sample_emitter` yields `point` on emitter
-    `emitter` (same `selection` and `sphere_sampling`), for multiple importance sampling.
+    `emitter` (same `selection`, `sphere_sampling` and `rectangle_sampling`), for multiple
+    importance sampling.
 
     `point` is assumed to lie on the emitter (e.g. the hit of a ray from `reference`); for a
     sphere seen from outside it must be on the visible cap, which the first hit of a ray is.
@@ -540,7 +584,7 @@ def emitter_pdf(
         Density per unit solid angle, shape (); 0 where it is undefined (grazing).
     """
     _check_emitters(emitters)
-    _check_options(selection, sphere_sampling)
+    _check_options(selection, sphere_sampling, rectangle_sampling)
     reference = _vector("reference", reference)
     point = _vector("point", point)
     index = jnp.asarray(emitter)
@@ -563,6 +607,9 @@ def emitter_pdf(
             )
             cone_pdf = safe_divide(jnp.ones_like(one_minus_cos), 2.0 * jnp.pi * one_minus_cos)
             pdf = jnp.where(outside, cone_pdf, pdf)
+        if name == "rectangles" and rectangle_sampling == "spherical":
+            omega, spherical = group.solid_angle(local, reference)
+            pdf = jnp.where(spherical, safe_divide(jnp.ones_like(omega), omega), pdf)
         densities.append(pdf)
     return selection_pdf * _select(groups, index, densities)
 
@@ -662,21 +709,24 @@ class LightSampler(eqx.Module):
         emitters: the scene's `AreaEmitters` (at least one area light).
         selection: `"power"` or `"uniform"` (see `selection_distribution`), static.
         sphere_sampling: `"cone"` or `"area"` (see `sample_emitter`), static.
+        rectangle_sampling: `"area"` (default, Mitsuba's) or `"spherical"` (the solid angle a
+            rectangle subtends; see `sample_emitter`), static.
     """
 
     emitters: AreaEmitters
     selection: str = eqx.field(static=True, default="power")
     sphere_sampling: str = eqx.field(static=True, default="cone")
+    rectangle_sampling: str = eqx.field(static=True, default="area")
 
     def __check_init__(self):
-        _check_options(self.selection, self.sphere_sampling)
+        _check_options(self.selection, self.sphere_sampling, self.rectangle_sampling)
 
     def sample(self, reference: ArrayLike, u: ArrayLike) -> EmitterSample:
         """`sample_emitter` with this sampler's options: reference `(3,)`, uniforms `(3,)`;
         the sample's `pdf` is per unit solid angle at `reference`."""
         return sample_emitter(
             self.emitters, reference, u, selection=self.selection,
-            sphere_sampling=self.sphere_sampling,
+            sphere_sampling=self.sphere_sampling, rectangle_sampling=self.rectangle_sampling,
         )  # fmt: skip
 
     def pdf(self, reference: ArrayLike, emitter: ArrayLike, point: ArrayLike) -> Float[Array, ""]:
@@ -684,5 +734,5 @@ class LightSampler(eqx.Module):
         `(3,)` of `point` `(3,)` on global emitter `emitter` (int `()`), shape `()`."""
         return emitter_pdf(
             self.emitters, reference, emitter, point, selection=self.selection,
-            sphere_sampling=self.sphere_sampling,
+            sphere_sampling=self.sphere_sampling, rectangle_sampling=self.rectangle_sampling,
         )  # fmt: skip

@@ -10,7 +10,8 @@ whose expectation is E (batch with `jax.vmap`); `irradiance_contribution` wraps 
 - `irradiance_light_area`: a point uniform in the area of a light (spheres too), converted to
   solid angle (pdf_A d^2 / |cos_light|), times visibility;
 - `irradiance_light_solid_angle`: as light-area, but spheres seen from outside are sampled
-  uniformly inside the cone they subtend (pdf 1 / (2 pi (1 - cos alpha))).
+  uniformly inside the cone they subtend (pdf 1 / (2 pi (1 - cos alpha))) and rectangles
+  uniformly in the spherical rectangle they subtend (pdf 1 / solid angle).
 
 The hemisphere estimators see the scene through `incident_radiance(origin, direction) -> (3,)`;
 the light-sampling estimators through `AreaEmitters` and `visible(origin, target) -> bool`.
@@ -100,14 +101,17 @@ def irradiance_cosine(
     return jnp.where(local[2] > 0.0, radiance * jnp.pi, 0.0)
 
 
-def _light_sample_estimate(point, normal, emitters, visible, u, selection, sphere_sampling, name):
+def _light_sample_estimate(
+    point, normal, emitters, visible, u, selection, sphere_sampling, rectangle_sampling, name
+):
     _check_emitters(emitters)
-    _check_options(selection, sphere_sampling)
+    _check_options(selection, sphere_sampling, rectangle_sampling)
     point, normal = _vector("point", point), _vector("normal", normal)
     u = _uniforms(u, 3, name)
     sample = sample_emitter(
-        emitters, point, u, selection=selection, sphere_sampling=sphere_sampling
-    )
+        emitters, point, u, selection=selection, sphere_sampling=sphere_sampling,
+        rectangle_sampling=rectangle_sampling,
+    )  # fmt: skip
     cos_theta = jnp.dot(normal, sample.direction)
     unoccluded = jnp.asarray(visible(point, sample.point))
     if unoccluded.shape != ():
@@ -144,7 +148,7 @@ def irradiance_light_area(
         The contribution, shape (3,).
     """
     return _light_sample_estimate(
-        point, normal, emitters, visible, u, selection, "area", "irradiance_light_area"
+        point, normal, emitters, visible, u, selection, "area", "area", "irradiance_light_area"
     )
 
 
@@ -157,16 +161,20 @@ def irradiance_light_solid_angle(
     *,
     selection: str = "power",
 ) -> Float[Array, "3"]:
-    """One-sample irradiance estimate with sphere lights sampled in solid angle (cone sampling).
+    """One-sample irradiance estimate with lights sampled in the solid angle they subtend.
 
     As `irradiance_light_area`, except that a sphere seen from outside is sampled uniformly in
     the cone it subtends (pdf P(light) / (2 pi (1 - cos alpha)) per unit solid angle), so every
-    sample reaches its visible cap; planar lights are still sampled in area. Same arguments and
-    result shape (3,).
+    sample reaches its visible cap, and a rectangle uniformly in its spherical rectangle (pdf
+    P(light) / solid angle; `jaxmc.warp.square_to_spherical_rectangle`), so that only the
+    receiver's cosine varies. Triangles and disks, and rectangles subtending less than
+    `min_solid_angle` of the dtype, are still sampled in area. Same arguments and result shape
+    (3,).
     """
     return _light_sample_estimate(
-        point, normal, emitters, visible, u, selection, "cone", "irradiance_light_solid_angle"
-    )
+        point, normal, emitters, visible, u, selection, "cone", "spherical",
+        "irradiance_light_solid_angle",
+    )  # fmt: skip
 
 
 def _always_visible(origin: Array, target: Array) -> Array:

@@ -54,8 +54,9 @@ def vertex(scene: Scene, position: Array, normal: Array, wo_world: Array, materi
 
 
 def light_sampler(scene: Scene) -> LightSampler:
-    """The scene's light sampler (power selection, cone sampling of spheres)."""
-    return LightSampler(scene.emitters)
+    """The scene's light sampler (power selection, cone sampling of spheres, rectangles as
+    `scene.rectangle_sampling` says)."""
+    return LightSampler(scene.emitters, rectangle_sampling=scene.rectangle_sampling)
 
 
 def light_sample(

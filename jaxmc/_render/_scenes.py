@@ -164,6 +164,7 @@ def cornell_box(
     fov: float | None = None,
     extra_materials: Sequence[Any] = (),
     light_gap: float | None = None,
+    rectangle_sampling: str = "area",
     dtype=None,
 ) -> Scene:
     """Mitsuba 3's `mi.cornell_box()`: 8 shapes (5 walls, the light, 2 boxes; 18 parallelograms).
@@ -191,6 +192,9 @@ def cornell_box(
             between the light and the ceiling), and light sampling from the room finds only the
             light's non-emitting back, the indirect-lighting case of path guiding
             (`jaxmc.guide`). Everything else is unchanged.
+        rectangle_sampling: how light sampling picks points on the light (`Scene`): `"area"`
+            (Mitsuba's) or `"spherical"` (solid angle; it pays where the light is close to a
+            surface, as with a small `light_gap`).
         dtype: float dtype of the arrays; None for the default float.
     """
     dtype = jnp.zeros((), dtype).dtype
@@ -213,7 +217,10 @@ def cornell_box(
         CORNELL_BOX_CAMERA, CORNELL_BOX_FOV, CORNELL_BOX_SIZE, camera=camera, look_at=look_at,
         to_world=to_world, fov=fov, width=width, height=height, dtype=dtype,
     )  # fmt: skip
-    return build_scene(objects, camera=camera, extra_materials=extra_materials)
+    return build_scene(
+        objects, camera=camera, extra_materials=extra_materials,
+        rectangle_sampling=rectangle_sampling,
+    )  # fmt: skip
 
 
 def _ceiling_light_rows(gap: float) -> list[list[float]]:
