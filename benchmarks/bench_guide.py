@@ -3,7 +3,8 @@
 Two scenes at `--size`² (box filter, max_depth 8, Russian roulette from depth 5):
 
 - `indirect`: `cornell_box(light_gap=0.1)`, the light turned to face the ceiling (the room is
-  lit through the gap by the ceiling's reflection). Reference: Mitsuba's 24 576-spp image in
+  lit through the gap by the ceiling's reflection); jaxmc samples the light's spherical
+  rectangle there (`--rectangle-sampling`, default spherical; Mitsuba samples its area). Reference: Mitsuba's 24 576-spp image in
   tests/data/cornell_indirect_mitsuba_128.npy.
 - `plain`: `cornell_box()`. Reference: the team's 8192-spp Mitsuba image (`--plain-reference`,
   default ../shared/data/cornell_box_ref.npy, 256², block-averaged to `--size`).
@@ -67,9 +68,13 @@ def references(size: int, plain_path: pathlib.Path) -> dict:
     return refs
 
 
-def scene_of(name: str, size: int) -> render.Scene:
-    gap = 0.1 if name == "indirect" else None
-    return render.cornell_box(light_gap=gap, width=size, height=size)
+def scene_of(name: str, size: int, rectangle_sampling: str = "area") -> render.Scene:
+    """The benchmark scene `name` at `size`²; `rectangle_sampling` applies to the indirect one
+    (the plain box's light is far from every surface: solid-angle sampling only costs there)."""
+    if name == "indirect":
+        return render.cornell_box(light_gap=0.1, width=size, height=size,
+                                  rectangle_sampling=rectangle_sampling)  # fmt: skip
+    return render.cornell_box(width=size, height=size)
 
 
 def mse(image, reference) -> float:
@@ -124,7 +129,7 @@ def bench(args) -> dict:
             print(f"Mitsuba unavailable ({error}); its rows are skipped")
     images = {}
     for name, reference in refs.items():
-        scene = scene_of(name, args.size)
+        scene = scene_of(name, args.size, args.rectangle_sampling)
         for method in ("unguided", "guided"):
             for spp in args.spp:
                 (_, _), first = timed(lambda: run_jaxmc(scene, method, spp, 1000))
@@ -288,6 +293,8 @@ def main() -> None:
     parser.add_argument("--training-passes", type=int, default=GUIDED["training_passes"])
     parser.add_argument("--training-spp", type=int, default=GUIDED["training_spp"])
     parser.add_argument("--depth", type=int, default=GUIDED["depth"])
+    parser.add_argument("--rectangle-sampling", choices=["area", "spherical"], default="spherical",
+                        help="jaxmc's light sampling on the indirect scene (Mitsuba: area)")
     args = parser.parse_args()
     GUIDED.update(training_passes=args.training_passes, training_spp=args.training_spp,
                   depth=args.depth)  # fmt: skip

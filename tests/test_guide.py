@@ -143,18 +143,23 @@ def test_guided_furnace_render_within_five_sigma(key, point_set):
     assert [kind for kind, _, _ in result.passes] == ["train", "train", "render"]
 
 
-def test_indirect_cornell_box_matches_mitsuba(key):
+@pytest.mark.parametrize("rectangle_sampling", ["area", "spherical"])
+def test_indirect_cornell_box_matches_mitsuba(key, rectangle_sampling):
     # Mitsuba 3.9.1 llvm_ad_rgb `path` of cornell_box(light_gap=0.1) at 128 x 128, 24 576 spp,
     # reduced to 4 x 4 block means (tests/data/cornell_indirect_mitsuba_32.npy): the 32 x 32
     # box-filtered image. The guided render's image mean must lie within 3 standard errors of
     # it (both errors counted), and its per-pixel squared errors must match the standard
     # errors it reports. Can fail: a biased mixture weight, the wrong density in either MIS
     # weight, a training pass merged with the wrong weight, or the scene export and the jaxmc
-    # scene disagreeing (the reference was rendered from `render.mitsuba_dict`).
+    # scene disagreeing (the reference was rendered from `render.mitsuba_dict`). With
+    # spherical rectangles (Mitsuba samples area) also a wrong solid-angle density in NEE or in
+    # the emission's MIS weight.
     meta = json.loads((DATA / "cornell_indirect_mitsuba.json").read_text())
     reference = np.load(DATA / meta["image_32"]).astype(np.float64)
     reference_error = np.asarray(meta["mean_standard_error"])
-    scene = render.cornell_box(light_gap=0.1, width=32, height=32)
+    scene = render.cornell_box(
+        light_gap=0.1, width=32, height=32, rectangle_sampling=rectangle_sampling
+    )
     result = render.render_guided(scene, 256, key=key, training_passes=3, training_spp=8, depth=5)
     image = np.asarray(result.image.mean, np.float64)
     error = np.asarray(result.image.standard_error, np.float64)
