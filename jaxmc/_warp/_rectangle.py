@@ -114,7 +114,8 @@ def square_to_spherical_rectangle(
         u: uniforms, shape (2,).
         reference: the viewing point, shape (3,).
         corner: the rectangle's corner, shape (3,).
-        edge1, edge2: its orthogonal edges, shape (3,).
+        edge1: its first edge (driven by u[0]), shape (3,).
+        edge2: its second edge, orthogonal to `edge1`, shape (3,).
 
     Returns:
         The point, shape (3,).
