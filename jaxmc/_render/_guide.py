@@ -148,7 +148,10 @@ class VMFLobes(eqx.Module):
 
     def pdf(self, w: Float[Array, "3"]) -> Float[Array, ""]:
         """Density per unit solid angle at the unit vector `w` `(3,)`."""
-        return jnp.sum(jnp.exp(self.log_scale + self.kappa * (self.mean @ w - 1.0)))
+        # By component: a batched `mean @ w` is a reduction over a minor axis of 3, several
+        # times the arithmetic's cost on XLA:CPU.
+        cosine = self.mean[:, 0] * w[0] + self.mean[:, 1] * w[1] + self.mean[:, 2] * w[2]
+        return jnp.sum(jnp.exp(self.log_scale + self.kappa * (cosine - 1.0)))
 
     def sample(self, u: Float[Array, "2"]) -> Float[Array, "3"]:
         """A unit vector `(3,)`: `u[0]` picks the lobe and is reused for its cosine, `u[1]`
@@ -182,6 +185,10 @@ class Guide(eqx.Module):
             (0 where the leaf is untrained).
         sampler: `evaluation_form(directional)`, what the path tracer evaluates (None: set
             from `directional`).
+        class_scale: the spatial key's orientation scale (see `spatial_key`).
+        table: `sampler`'s array leaves and `selection`, one row per leaf `(num_leaves, F)`
+            (None when the leaves are not all floating of `selection`'s dtype), so that a
+            vertex's lookup is one gather.
     """
 
     tree: SpatialTree
@@ -189,11 +196,13 @@ class Guide(eqx.Module):
     selection: Float[Array, " leaves"]
     sampler: Any = None
     class_scale: Float[Array, ""] = None
+    table: Float[Array, "leaves F"] | None = None
 
     def __init__(self, tree, directional, selection, sampler=None, class_scale=None):
         self.tree, self.directional, self.selection = tree, directional, selection
         self.sampler = evaluation_form(directional) if sampler is None else sampler
         self.class_scale = jnp.zeros((), selection.dtype) if class_scale is None else class_scale
+        self.table = _pack(self.sampler, selection)
 
     def key(self, x: Float[Array, "3"], normal: Float[Array, "3"]) -> Float[Array, "4"]:
         """The tree's coordinates of a vertex: `spatial_key(x, normal, class_scale)`."""
@@ -215,14 +224,40 @@ class Guide(eqx.Module):
     ) -> tuple[Any, Float[Array, ""]]:
         """`at`, with the density in its evaluation form (`sampler`)."""
         leaf = self.tree.leaf(self.key(x, normal))
-        member = jax.tree.map(lambda a: a[leaf], self.sampler)
-        return member, self.selection[leaf]
+        if self.table is None:
+            member = jax.tree.map(lambda a: a[leaf], self.sampler)
+            return member, self.selection[leaf]
+        # One gather of the packed row: gathering each leaf array by the tree's index cost the
+        # guided tracer 1.4-1.6x the unguided time per sample against 1.3-1.4x packed
+        # (interleaved runs, Cornell box 128^2, 64 spp); without any lookup it is 1.04x.
+        row = self.table[leaf]
+        leaves, treedef = jax.tree.flatten(self.sampler)
+        parts, offset = [], 0
+        for array in leaves:
+            size = int(np.prod(array.shape[1:]))
+            parts.append(row[offset : offset + size].reshape(array.shape[1:]))
+            offset += size
+        return jax.tree.unflatten(treedef, parts), row[offset]
+
+
+def _pack(sampler: Any, selection: Array) -> Array | None:
+    leaves = jax.tree.leaves(sampler)
+    if not all(isinstance(a, jax.Array) and a.dtype == selection.dtype for a in leaves):
+        return None
+    count = selection.shape[0]
+    return jnp.concatenate([a.reshape(count, -1) for a in leaves] + [selection[:, None]], -1)
 
 
 def normal_class(normal: Float[Array, "3"]) -> Int[Array, ""]:
     """Which of the 6 cube-map faces a unit `normal` `(3,)` points to: 2 * axis + (negative)."""
-    axis = jnp.argmax(jnp.abs(normal)).astype(jnp.int32)
-    return 2 * axis + (normal[axis] < 0).astype(jnp.int32)
+    # Written out (argmax's first-maximum rule) rather than argmax / gather on a minor axis of
+    # 3: the lookup runs at every vertex of the guided path tracer.
+    a0, a1, a2 = jnp.abs(normal[0]), jnp.abs(normal[1]), jnp.abs(normal[2])
+    first = (a0 >= a1) & (a0 >= a2)
+    second = ~first & (a1 >= a2)
+    axis = jnp.where(first, 0, jnp.where(second, 1, 2)).astype(jnp.int32)
+    component = jnp.where(first, normal[0], jnp.where(second, normal[1], normal[2]))
+    return 2 * axis + (component < 0).astype(jnp.int32)
 
 
 # A fixed generic mixing of the coordinates: the tree's keys of distinct points on one plane
@@ -241,10 +276,15 @@ def spatial_key(
     two walls of a corner (whose incident light differs: one lobe cannot serve both), and a
     split inside one class is a plane cut rather than a tie."""
     dtype = x.dtype
-    mixed = x + x @ jnp.asarray(_MIX, dtype).T
+    # By component (constants folded): a batched matrix product or sum over a minor axis of 3
+    # costs several times this arithmetic on XLA:CPU, and the key is built at every vertex.
+    mixed = [
+        x[i] + sum(float(_MIX[i, j]) * x[j] for j in range(3) if _MIX[i, j] != 0.0)
+        for i in range(3)
+    ]
     face = normal_class(normal).astype(dtype)
-    orientation = jnp.asarray(class_scale, dtype) * face + jnp.sum(x)
-    return jnp.concatenate([mixed, orientation[None]])
+    orientation = jnp.asarray(class_scale, dtype) * face + (x[0] + x[1] + x[2])
+    return jnp.stack([*mixed, orientation])
 
 
 def fibonacci_directions(count: int) -> np.ndarray:
