@@ -94,6 +94,25 @@ def _sharp_guide(key, depth=3, selection=0.8):
     return render.Guide(tree, directional, jnp.full(leaves, selection))
 
 
+def test_packed_lookup_matches_per_array_gathers(key):
+    # `Guide.table` packs the cell's arrays into one row for speed; its unpacked member and
+    # selection must equal gathering each array by the same leaf (a wrong offset or reshape
+    # would mix one lobe's kappa with another's mean).
+    tree, _ = render.build_tree(jax.random.uniform(key, (64, 4), minval=-1, maxval=1), 3)
+    sharp = _sharp_guide(key)
+    guide = render.Guide(tree, sharp.directional, jnp.linspace(0.0, 0.7, 8))
+    assert guide.table is not None and guide.table.shape == (8, 4 * 3 + 3 * 4 + 1)
+    points = jax.random.uniform(jax.random.fold_in(key, 1), (256, 3), minval=-1, maxval=1)
+    normals = jax.vmap(warp.square_to_uniform_sphere)(
+        jax.random.uniform(jax.random.fold_in(key, 2), (256, 2))
+    )
+    packed = jax.vmap(guide.sampler_at)(points, normals)
+    leaves = jax.vmap(lambda x, n: guide.tree.leaf(guide.key(x, n)))(points, normals)
+    assert len(np.unique(np.asarray(leaves))) > 4
+    expected = (jax.tree.map(lambda a: a[leaves], guide.sampler), guide.selection[leaves])
+    jax.tree.map(np.testing.assert_array_equal, packed, expected)
+
+
 def test_furnace_with_a_wrong_guide_within_five_sigma(key):
     # The material component keeps full support, so even a useless guide sampled 80 % of the
     # time leaves the furnace's radiance unbiased. Can fail: a weight divided by the guide's or
