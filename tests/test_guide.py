@@ -95,13 +95,14 @@ def _sharp_guide(key, depth=3, selection=0.8):
 
 
 def test_packed_lookup_matches_per_array_gathers(key):
-    # `Guide.table` packs the cell's arrays into one row for speed; its unpacked member and
+    # `sampler_at` packs the cell's arrays into one row for speed; its unpacked member and
     # selection must equal gathering each array by the same leaf (a wrong offset or reshape
     # would mix one lobe's kappa with another's mean).
     tree, _ = render.build_tree(jax.random.uniform(key, (64, 4), minval=-1, maxval=1), 3)
     sharp = _sharp_guide(key)
     guide = render.Guide(tree, sharp.directional, jnp.linspace(0.0, 0.7, 8))
-    assert guide.table is not None and guide.table.shape == (8, 4 * 3 + 3 * 4 + 1)
+    table = _guide.pack_cells(guide.sampler, guide.selection)
+    assert table is not None and table.shape == (8, 4 * 3 + 3 * 4 + 1)
     points = jax.random.uniform(jax.random.fold_in(key, 1), (256, 3), minval=-1, maxval=1)
     normals = jax.vmap(warp.square_to_uniform_sphere)(
         jax.random.uniform(jax.random.fold_in(key, 2), (256, 2))

@@ -186,9 +186,6 @@ class Guide(eqx.Module):
         sampler: `evaluation_form(directional)`, what the path tracer evaluates (None: set
             from `directional`).
         class_scale: the spatial key's orientation scale (see `spatial_key`).
-        table: `sampler`'s array leaves and `selection`, one row per leaf `(num_leaves, F)`
-            (None when the leaves are not all floating of `selection`'s dtype), so that a
-            vertex's lookup is one gather.
     """
 
     tree: SpatialTree
@@ -196,13 +193,11 @@ class Guide(eqx.Module):
     selection: Float[Array, " leaves"]
     sampler: Any = None
     class_scale: Float[Array, ""] = None
-    table: Float[Array, "leaves F"] | None = None
 
     def __init__(self, tree, directional, selection, sampler=None, class_scale=None):
         self.tree, self.directional, self.selection = tree, directional, selection
         self.sampler = evaluation_form(directional) if sampler is None else sampler
         self.class_scale = jnp.zeros((), selection.dtype) if class_scale is None else class_scale
-        self.table = _pack(self.sampler, selection)
 
     def key(self, x: Float[Array, "3"], normal: Float[Array, "3"]) -> Float[Array, "4"]:
         """The tree's coordinates of a vertex: `spatial_key(x, normal, class_scale)`."""
@@ -224,13 +219,15 @@ class Guide(eqx.Module):
     ) -> tuple[Any, Float[Array, ""]]:
         """`at`, with the density in its evaluation form (`sampler`)."""
         leaf = self.tree.leaf(self.key(x, normal))
-        if self.table is None:
+        table = pack_cells(self.sampler, self.selection)
+        if table is None:
             member = jax.tree.map(lambda a: a[leaf], self.sampler)
             return member, self.selection[leaf]
         # One gather of the packed row: gathering each leaf array by the tree's index cost the
         # guided tracer 1.4-1.6x the unguided time per sample against 1.3-1.4x packed
-        # (interleaved runs, Cornell box 128^2, 64 spp); without any lookup it is 1.04x.
-        row = self.table[leaf]
+        # (interleaved runs, Cornell box 128^2, 64 spp); without any lookup it is 1.04x. The
+        # table is built in the program (a few hundred floats), not stored beside `sampler`.
+        row = table[leaf]
         leaves, treedef = jax.tree.flatten(self.sampler)
         parts, offset = [], 0
         for array in leaves:
@@ -240,7 +237,9 @@ class Guide(eqx.Module):
         return jax.tree.unflatten(treedef, parts), row[offset]
 
 
-def _pack(sampler: Any, selection: Array) -> Array | None:
+def pack_cells(sampler: Any, selection: Array) -> Array | None:
+    """`sampler`'s array leaves and `selection` side by side, one row per cell
+    `(num_leaves, F)`; None when the leaves are not all floating of `selection`'s dtype."""
     leaves = jax.tree.leaves(sampler)
     if not all(isinstance(a, jax.Array) and a.dtype == selection.dtype for a in leaves):
         return None

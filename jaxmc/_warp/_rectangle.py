@@ -52,6 +52,21 @@ def _frame(reference, corner, edge1, edge2):
     return x_axis, y_axis, z_axis, x0, x0 + length1, y0, y0 + length2, -jnp.abs(depth), depth
 
 
+def _arc_heights(xu: Array, z0: Array, y0: Array, y1: Array) -> tuple[Array, Array, Array]:
+    """Distance to the arc at x = xu and the heights h = y / sqrt(d^2 + y^2) of its two ends:
+    u[1] moves linearly in h between them (Urena et al., section 4)."""
+    distance = jnp.sqrt(xu * xu + z0 * z0)
+    h0 = y0 / jnp.sqrt(distance * distance + y0 * y0)
+    h1 = y1 / jnp.sqrt(distance * distance + y1 * y1)
+    return distance, h0, h1
+
+
+def _in_plane(x: Array, reference: Array, x_axis: Array, y_axis: Array) -> tuple[Array, Array]:
+    """Coordinates of the point `x` along the rectangle's axes, relative to `reference`."""
+    offset = x - reference
+    return _dot(offset, x_axis), _dot(offset, y_axis)
+
+
 def _corner_term(x: Array, y: Array, z: Array) -> Array:
     # The solid angle of [0, x] x [0, y] at height z (signed in x and y): atan(x y / (z r)).
     return jnp.arctan(safe_divide(x * y, z * jnp.sqrt(x * x + y * y + z * z)))
@@ -159,9 +174,7 @@ def sample_with_solid_angle(
     bound = 1.0 - jnp.finfo(u.dtype).epsneg
     cu = jnp.clip(cu, -bound, bound)
     xu = jnp.clip(safe_divide(-cu * z0, safe_sqrt(1.0 - cu * cu)), x0, x1)
-    distance = jnp.sqrt(xu * xu + z0 * z0)
-    h0 = y0 / jnp.sqrt(distance * distance + y0 * y0)
-    h1 = y1 / jnp.sqrt(distance * distance + y1 * y1)
+    distance, h0, h1 = _arc_heights(xu, z0, y0, y1)
     hv = h0 + u[1] * (h1 - h0)
     yv = jnp.clip(safe_divide(hv * distance, safe_sqrt(1.0 - hv * hv)), y0, y1)
     spherical = reference + xu * x_axis + yv * y_axis + depth * z_axis
@@ -180,8 +193,7 @@ def square_to_spherical_rectangle_pdf(
     (solid-angle measure at `reference`; arguments as in `square_to_spherical_rectangle`)."""
     x, reference, corner, edge1, edge2 = _points(x, reference, corner, edge1, edge2)
     x_axis, y_axis, _, x0, x1, y0, y1, z0, _ = _frame(reference, corner, edge1, edge2)
-    offset = x - reference
-    px, py = _dot(offset, x_axis), _dot(offset, y_axis)
+    px, py = _in_plane(x, reference, x_axis, y_axis)
     tolerance = 16.0 * jnp.finfo(x.dtype).eps * (jnp.abs(x1 - x0) + jnp.abs(y1 - y0))
     inside = (
         (px >= x0 - tolerance) & (px <= x1 + tolerance)
@@ -202,15 +214,12 @@ def spherical_rectangle_to_square(
     u[0] the solid angle of the part with smaller x over the whole, u[1] from the arc's height."""
     x, reference, corner, edge1, edge2 = _points(x, reference, corner, edge1, edge2)
     x_axis, y_axis, _, x0, x1, y0, y1, z0, _ = _frame(reference, corner, edge1, edge2)
-    offset = x - reference
-    xu = jnp.clip(jnp.dot(offset, x_axis), x0, x1)
-    yv = jnp.clip(jnp.dot(offset, y_axis), y0, y1)
+    px, py = _in_plane(x, reference, x_axis, y_axis)
+    xu, yv = jnp.clip(px, x0, x1), jnp.clip(py, y0, y1)
     solid_angle = _solid_angle(x0, x1, y0, y1, z0)
     first = safe_divide(_solid_angle(x0, xu, y0, y1, z0), solid_angle)
     z0 = jnp.where(solid_angle > 0.0, z0, -1.0)
-    distance = jnp.sqrt(xu * xu + z0 * z0)
-    h0 = y0 / jnp.sqrt(distance * distance + y0 * y0)
-    h1 = y1 / jnp.sqrt(distance * distance + y1 * y1)
+    distance, h0, h1 = _arc_heights(xu, z0, y0, y1)
     hv = yv / jnp.sqrt(distance * distance + yv * yv)
     second = safe_divide(hv - h0, h1 - h0)
     return jnp.clip(jnp.stack([first, second]), 0.0, 1.0)
